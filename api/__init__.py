@@ -1,0 +1,1 @@
+"""HTTP API and command line of evplan: thin layers over ``planner`` and ``energy_model``."""

@@ -1,0 +1,67 @@
+"""The ``evplan`` command line."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+# subcommand -> module in api.commands
+COMMANDS = {
+    "estimate": "estimate",
+    "calibrate": "calibrate",
+    "reproduce": "reproduce",
+    "validate": "validate",
+    "route": "route",
+    "scenario": "scenario",
+    "serve": "serve",
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="evplan",
+        description=(
+            "Energy-aware route planning for off-road electric vehicles, with power "
+            "consumption estimated from GNSS positions."
+        ),
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, module_name in COMMANDS.items():
+        try:
+            module = importlib.import_module(f"api.commands.{module_name}")
+        except ModuleNotFoundError as exc:
+            if exc.name == f"api.commands.{module_name}":
+                continue
+            raise
+        p = sub.add_parser(
+            name,
+            help=module.HELP,
+            description=getattr(module, "DESCRIPTION", module.HELP),
+            formatter_class=argparse.RawDescriptionHelpFormatter,
+        )
+        module.add_arguments(p)
+        p.set_defaults(_run=module.run)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if getattr(args, "_run", None) is None:
+        parser.print_help()
+        return 2
+    try:
+        return int(args._run(args) or 0)
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+    except (ValueError, FileNotFoundError, KeyError) as exc:
+        # Clear one-line errors for bad input; tracebacks are for bugs.
+        msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
+        print(f"evplan {args.command}: error: {msg}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

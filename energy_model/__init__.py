@@ -1,0 +1,38 @@
+"""Power consumption of an electric vehicle estimated from inaccurate positioning (GNSS).
+
+Public names are imported lazily from their modules, so ``import energy_model`` stays cheap
+(cvxpy, pyproj and matplotlib load only when a function that needs them is used).
+"""
+
+from __future__ import annotations
+
+import importlib
+
+# name -> module (relative to this package). Each module owns its own lines.
+_EXPORTS = {
+    # tractive model
+    "TractiveModel": "tractive",
+    "GRAVITY_MPS2": "tractive",
+    # velocity estimation
+    "optimal_weights": "velocity",
+    "weights_variance_factor": "velocity",
+    "queue_size": "velocity",
+    # trace type
+    "Trace": "trace",
+}
+
+
+def __getattr__(name: str):
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module 'energy_model' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{module}", __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(list(globals()) + list(_EXPORTS))
+
+
+__all__ = sorted(_EXPORTS)

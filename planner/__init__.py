@@ -1,0 +1,44 @@
+"""Battery-feasible, energy-optimal route planning with charging stops on terrain-labelled networks.
+
+Public names are imported lazily from their modules.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+# name -> module (relative to this package). Each module owns its own lines.
+_EXPORTS = {
+    # errors
+    "PlannerError": "errors",
+    "UnknownNode": "errors",
+    "UnknownTerrain": "errors",
+    "NetworkFormatError": "errors",
+    "RouteInfeasible": "errors",
+    # request / answer models
+    "Query": "models",
+    "Answer": "models",
+    "Vehicle": "models",
+    "Battery": "models",
+    "ChargingStop": "models",
+    # network loading and planning
+    "load_network": "network",
+    "Network": "network",
+    "plan": "search",
+}
+
+
+def __getattr__(name: str):
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module 'planner' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{module}", __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(list(globals()) + list(_EXPORTS))
+
+
+__all__ = sorted(_EXPORTS)

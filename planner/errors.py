@@ -1,0 +1,55 @@
+"""Exceptions of the planner. The HTTP layer maps them to status codes, nowhere else."""
+
+from __future__ import annotations
+
+
+class PlannerError(Exception):
+    """Base class of every error the planner raises on purpose.
+
+    Attributes
+    ----------
+    field : str or None
+        Dotted path of the offending input field (``"edges[3].terrain"``), when known.
+    """
+
+    def __init__(self, message: str, *, field: str | None = None):
+        super().__init__(message)
+        self.message = message
+        self.field = field
+
+    def __str__(self) -> str:
+        return self.message
+
+
+class NetworkFormatError(PlannerError, ValueError):
+    """A network, vehicle or query field is missing, malformed or out of range."""
+
+
+class UnknownNode(PlannerError, KeyError):
+    """A node id named in a query or an edge is not in the network."""
+
+    def __init__(self, node, *, field: str | None = None):
+        self.node = node
+        super().__init__(f"unknown node {node!r}" + (f" in {field}" if field else ""), field=field)
+
+
+class UnknownTerrain(PlannerError, KeyError):
+    """An edge's terrain has no ``Kt`` entry in the vehicle."""
+
+    def __init__(self, terrain, *, field: str | None = None, known=()):
+        self.terrain = terrain
+        known_txt = ", ".join(sorted(map(str, known)))
+        super().__init__(
+            f"terrain {terrain!r} has no Kt in the vehicle (vehicle.Kt has: {known_txt})",
+            field=field,
+        )
+
+
+class RouteInfeasible(PlannerError):
+    """No battery-feasible route exists; ``reason`` says why."""
+
+    def __init__(self, reason: str, *, unreachable: bool = False, **details):
+        self.reason = reason
+        self.unreachable = unreachable
+        self.details = details
+        super().__init__(reason)

@@ -1,0 +1,155 @@
+"""Request and answer models of the planner (the same JSON as the HTTP API).
+
+Units are in the field names; ``soc`` is a fraction 0-1.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class NodeSpec(_Strict):
+    """A network node, geodetic (``lat_deg``/``lon_deg``) or local (``x_m``/``y_m``)."""
+
+    id: str = Field(min_length=1, description="Node id")
+    lat_deg: float | None = Field(None, ge=-90, le=90, description="Latitude [deg]")
+    lon_deg: float | None = Field(None, ge=-180, le=180, description="Longitude [deg]")
+    x_m: float | None = Field(None, allow_inf_nan=False, description="Local east [m]")
+    y_m: float | None = Field(None, allow_inf_nan=False, description="Local north [m]")
+    elevation_m: float = Field(0.0, allow_inf_nan=False, description="Elevation [m]")
+
+    @model_validator(mode="after")
+    def _one_position(self):
+        geo = self.lat_deg is not None and self.lon_deg is not None
+        local = self.x_m is not None and self.y_m is not None
+        if (self.lat_deg is None) != (self.lon_deg is None):
+            raise ValueError("give both lat_deg and lon_deg")
+        if (self.x_m is None) != (self.y_m is None):
+            raise ValueError("give both x_m and y_m")
+        if geo and local:
+            raise ValueError("give either lat_deg/lon_deg or x_m/y_m, not both")
+        return self
+
+
+class EdgeSpec(_Strict):
+    """A directed edge."""
+
+    source: str = Field(min_length=1)
+    target: str = Field(min_length=1)
+    length_m: float | None = Field(
+        None, gt=0, allow_inf_nan=False, description="Length [m]; from geometry when absent"
+    )
+    terrain: str = Field(min_length=1, description="Terrain label, a key of vehicle.Kt")
+    speed_mps: float | None = Field(
+        None, gt=0, allow_inf_nan=False, description="Speed [m/s]; vehicle cruise speed if absent"
+    )
+
+
+class ChargerSpec(_Strict):
+    """A charger at a node: constant power, or a piecewise-linear curve of power against SoC."""
+
+    node: str = Field(min_length=1)
+    power_w: float = Field(gt=0, allow_inf_nan=False, description="Rated power [W]")
+    curve: list[tuple[float, float]] | None = Field(
+        None, description="[[soc, power_w], ...]: soc increasing in 0-1, power non-increasing"
+    )
+
+    @model_validator(mode="after")
+    def _curve_ok(self):
+        if self.curve is None:
+            return self
+        if len(self.curve) < 2:
+            raise ValueError("curve needs at least two [soc, power_w] points")
+        socs = [p[0] for p in self.curve]
+        pows = [p[1] for p in self.curve]
+        if any(not (0.0 <= s <= 1.0) for s in socs):
+            raise ValueError("curve soc values must lie in [0, 1]")
+        if any(b <= a for a, b in zip(socs, socs[1:])):
+            raise ValueError("curve soc values must be strictly increasing")
+        if any(p <= 0 for p in pows):
+            raise ValueError("curve power_w values must be positive")
+        if any(b > a for a, b in zip(pows, pows[1:])):
+            raise ValueError("curve power_w must be non-increasing in soc")
+        return self
+
+
+class NetworkSpec(BaseModel):
+    """A route network: nodes, directed edges, chargers."""
+
+    model_config = ConfigDict(extra="ignore")
+
+    nodes: list[NodeSpec] = Field(min_length=1)
+    edges: list[EdgeSpec] = Field(default_factory=list)
+    chargers: list[ChargerSpec] = Field(default_factory=list)
+
+
+class Battery(_Strict):
+    capacity_wh: float = Field(gt=0, allow_inf_nan=False, description="Usable capacity [Wh]")
+    soc_initial: float = Field(ge=0, le=1, description="State of charge at the origin [-]")
+    soc_min: float = Field(0.0, ge=0, le=1, description="Reserve never to go below [-]")
+    soc_max: float = Field(1.0, ge=0, le=1, description="Charging limit [-]")
+
+    @model_validator(mode="after")
+    def _order(self):
+        if self.soc_min > self.soc_max:
+            raise ValueError("soc_min must not exceed soc_max")
+        return self
+
+
+class Vehicle(_Strict):
+    """Calibrated tractive model (Eq. 3.2) plus mass, efficiencies and auxiliary load."""
+
+    name: str | None = None
+    Km: float = Field(ge=0, allow_inf_nan=False, description="Copper-loss coefficient [W/N^2]")
+    Kv: float = Field(ge=0, allow_inf_nan=False, description="Aerodynamic coefficient [N s^2/m^2]")
+    Kt: dict[str, float] = Field(
+        min_length=1, description="Flat-ground rolling force / efficiency per terrain [N]"
+    )
+    mass_kg: float = Field(gt=0, allow_inf_nan=False, description="Unladen mass [kg]")
+    drivetrain_efficiency: float = Field(gt=0, le=1, description="Drivetrain efficiency [-]")
+    regen_efficiency: float = Field(0.0, ge=0, le=1, description="Share of negative power recovered [-]")
+    auxiliary_power_w: float = Field(0.0, ge=0, allow_inf_nan=False, description="Auxiliary load [W]")
+    cruise_speed_mps: float | None = Field(
+        None, gt=0, allow_inf_nan=False, description="Speed on edges without speed_mps [m/s]"
+    )
+    battery: Battery | None = Field(None, description="Default battery, if the query gives none")
+
+
+class Query(_Strict):
+    """A route query."""
+
+    network: NetworkSpec | None = None
+    vehicle: Vehicle
+    battery: Battery | None = None
+    origin: str = Field(min_length=1)
+    destination: str = Field(min_length=1)
+    objective: Literal["time", "energy"] = "time"
+    payload_kg: float = Field(0.0, ge=0, allow_inf_nan=False, description="Payload [kg]")
+
+
+class ChargingStop(BaseModel):
+    node: str
+    energy_wh: float = Field(description="Energy added [Wh]")
+    duration_s: float = Field(description="Charging time [s]")
+    soc_arrival: float
+    soc_departure: float
+
+
+class Answer(BaseModel):
+    """The planner's answer; ``model_dump()`` is the JSON of the API."""
+
+    feasible: bool
+    path: list[str] = Field(default_factory=list)
+    charging_stops: list[ChargingStop] = Field(default_factory=list)
+    energy_wh: float | None = Field(None, description="Energy drawn from the battery [Wh]")
+    drive_time_s: float | None = None
+    charge_time_s: float | None = None
+    total_time_s: float | None = None
+    soc_final: float | None = None
+    reason: str | None = None
