@@ -25,6 +25,10 @@ _EXPORTS = {
     "load_network": "network",
     "Network": "network",
     "plan": "search",
+    # benchmark grid generator
+    "grid_network": "grid",
+    "grid_queries": "grid",
+    "grid_elevation_m": "grid",
 }
 
 
