@@ -1,0 +1,1033 @@
+"""The HTTP API: a thin FastAPI layer over :mod:`planner` and :mod:`energy_model`.
+
+``create_app()`` builds the application; ``evplan serve`` runs it with uvicorn. Everything is
+versioned under ``/v1``; the OpenAPI description is at ``/openapi.json`` and the interactive
+docs at ``/docs``.
+
+Errors have one shape everywhere, ``{"detail": [{"loc": [...], "msg": "...", "type": "..."}]}``:
+
+- 422: a field is missing, malformed or out of range, a node or terrain is unknown (``loc``
+  names the field);
+- 404: an unknown stored id (a path id, or ``network_id`` / ``vehicle_id`` in a body);
+- 413: the body exceeds ``max_body_bytes`` or a trace exceeds ``max_trace_points``;
+- 401: a write without the API key when one is configured (``X-API-Key: KEY`` or
+  ``Authorization: Bearer KEY``);
+- 415: a body that is neither JSON nor (for estimates) multipart form data.
+
+Planner exceptions are mapped to HTTP here and nowhere else. Stored networks are parsed and
+indexed once, on write or on first use, and kept in memory keyed by their store revision, so a
+route query against a stored network pays no parsing.
+"""
+
+from __future__ import annotations
+
+import hmac
+import json
+import re
+import threading
+from collections import OrderedDict
+from collections.abc import Callable
+from typing import Any
+
+from fastapi import Depends, FastAPI, HTTPException, Path, Query, Request, Security
+from fastapi.concurrency import run_in_threadpool
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse, Response
+from fastapi.security import APIKeyHeader
+from pydantic import ValidationError
+
+from planner.errors import PlannerError, RouteInfeasible
+from planner.models import Answer, NetworkSpec, Vehicle
+
+from . import schemas as s
+from .store import Document, Store
+
+__all__ = ["create_app", "DEFAULT_MAX_BODY_BYTES", "DEFAULT_MAX_TRACE_POINTS"]
+
+API_VERSION = "1.0.0"
+DEFAULT_MAX_BODY_BYTES = 64 * 1024 * 1024
+DEFAULT_MAX_TRACE_POINTS = 200_000
+
+NETWORK, VEHICLE, OBSERVATIONS = "network", "vehicle", "observations"
+
+_ERR = {"model": s.ErrorBody}
+_READ_ERRORS: dict[int | str, dict[str, Any]] = {
+    404: {**_ERR, "description": "Unknown id"},
+    413: {**_ERR, "description": "Body or trace too large"},
+    422: {**_ERR, "description": "Invalid input; loc names the field"},
+}
+_WRITE_ERRORS = {401: {**_ERR, "description": "Missing or wrong API key"}, **_READ_ERRORS}
+
+_api_key_header = APIKeyHeader(name="X-API-Key", auto_error=False, description="API key")
+
+
+# --------------------------------------------------------------------------------------------
+# errors
+# --------------------------------------------------------------------------------------------
+class _TooLarge(HTTPException):
+    def __init__(self, msg: str = "request body too large", loc=("body",)):
+        super().__init__(
+            status_code=413, detail=[{"loc": list(loc), "msg": msg, "type": "too_large"}]
+        )
+
+
+def _error(status: int, msg: str, loc=(), type_: str = "error", headers=None) -> HTTPException:
+    return HTTPException(
+        status_code=status,
+        detail=[{"loc": list(loc), "msg": msg, "type": type_}],
+        headers=headers,
+    )
+
+
+def _not_found(what: str, doc_id: str, loc) -> HTTPException:
+    return _error(404, f"no {what} with id {doc_id!r}", loc, "not_found")
+
+
+_FIELD_PART = re.compile(r"([^.\[\]]+)|\[(\d+)\]")
+
+
+def _field_loc(field: str | None) -> list[str | int]:
+    """``"edges[3].terrain"`` -> ``["edges", 3, "terrain"]``."""
+    if not field:
+        return []
+    return [name if name else int(idx) for name, idx in _FIELD_PART.findall(field)]
+
+
+def _clean_errors(errors, prefix=()) -> list[dict]:
+    out = []
+    for e in errors:
+        loc = [p if isinstance(p, int | str) else str(p) for p in e.get("loc", ())]
+        out.append(
+            {
+                "loc": list(prefix) + loc,
+                "msg": str(e.get("msg", "")),
+                "type": str(e.get("type", "")),
+            }
+        )
+    return out
+
+
+def _validation_error(exc: ValidationError, prefix=("body",)) -> RequestValidationError:
+    return RequestValidationError(_clean_errors(exc.errors(include_url=False), prefix))
+
+
+def _install_error_handlers(app: FastAPI) -> None:
+    async def on_validation(request: Request, exc: RequestValidationError):
+        return JSONResponse({"detail": _clean_errors(exc.errors())}, status_code=422)
+
+    async def on_pydantic(request: Request, exc: ValidationError):
+        return JSONResponse(
+            {"detail": _clean_errors(exc.errors(include_url=False), ("body",))}, status_code=422
+        )
+
+    async def on_http(request: Request, exc: HTTPException):
+        detail = exc.detail
+        if not isinstance(detail, list):
+            detail = [{"loc": [], "msg": str(detail), "type": "http_error"}]
+        return JSONResponse(
+            {"detail": detail}, status_code=exc.status_code, headers=getattr(exc, "headers", None)
+        )
+
+    async def on_planner(request: Request, exc: PlannerError):
+        loc = ["body", *_field_loc(exc.field)]
+        return JSONResponse(
+            {"detail": [{"loc": loc, "msg": str(exc), "type": type(exc).__name__}]}, status_code=422
+        )
+
+    async def on_value(request: Request, exc: ValueError):
+        return JSONResponse(
+            {"detail": [{"loc": ["body"], "msg": str(exc), "type": "value_error"}]}, status_code=422
+        )
+
+    from starlette.exceptions import HTTPException as StarletteHTTPException
+
+    app.add_exception_handler(RequestValidationError, on_validation)
+    app.add_exception_handler(StarletteHTTPException, on_http)
+    app.add_exception_handler(PlannerError, on_planner)
+    app.add_exception_handler(ValidationError, on_pydantic)
+    app.add_exception_handler(ValueError, on_value)
+
+
+# --------------------------------------------------------------------------------------------
+# body size limit
+# --------------------------------------------------------------------------------------------
+class _BodyLimit:
+    """ASGI middleware: 413 for a body over ``max_bytes`` (declared or streamed)."""
+
+    def __init__(self, app, max_bytes: int):
+        self.app = app
+        self.max_bytes = int(max_bytes)
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] != "http":
+            return await self.app(scope, receive, send)
+        for name, value in scope.get("headers", ()):
+            if name == b"content-length":
+                try:
+                    declared = int(value)
+                except ValueError:
+                    declared = -1
+                if declared > self.max_bytes:
+                    body = json.dumps(
+                        {
+                            "detail": [
+                                {
+                                    "loc": ["body"],
+                                    "msg": f"request body of {declared} bytes exceeds the limit"
+                                    f" of {self.max_bytes} bytes",
+                                    "type": "too_large",
+                                }
+                            ]
+                        }
+                    ).encode()
+                    await send(
+                        {
+                            "type": "http.response.start",
+                            "status": 413,
+                            "headers": [
+                                (b"content-type", b"application/json"),
+                                (b"content-length", str(len(body)).encode()),
+                                (b"connection", b"close"),
+                            ],
+                        }
+                    )
+                    await send({"type": "http.response.body", "body": body})
+                    return
+        received = 0
+        limit = self.max_bytes
+
+        async def limited_receive():
+            nonlocal received
+            message = await receive()
+            if message["type"] == "http.request":
+                received += len(message.get("body", b""))
+                if received > limit:
+                    raise _TooLarge(f"request body exceeds the limit of {limit} bytes")
+            return message
+
+        await self.app(scope, limited_receive, send)
+
+
+# --------------------------------------------------------------------------------------------
+# caches of loaded networks and observation stores
+# --------------------------------------------------------------------------------------------
+class _RevisionCache:
+    """``id -> (revision, object)``, LRU-bounded; a stale revision is reloaded."""
+
+    def __init__(self, size: int):
+        self.size = int(size)
+        self._items: OrderedDict[str, tuple[int, Any]] = OrderedDict()
+        self._lock = threading.Lock()
+        self._load_locks: dict[str, threading.Lock] = {}
+
+    def get(self, doc_id: str, revision: int, load: Callable[[], Any]) -> Any:
+        with self._lock:
+            hit = self._items.get(doc_id)
+            if hit is not None and hit[0] == revision:
+                self._items.move_to_end(doc_id)
+                return hit[1]
+            load_lock = self._load_locks.setdefault(doc_id, threading.Lock())
+        with load_lock:  # one loader per id; the others wait for its result
+            with self._lock:
+                hit = self._items.get(doc_id)
+                if hit is not None and hit[0] == revision:
+                    return hit[1]
+            value = load()
+            self.put(doc_id, revision, value)
+            return value
+
+    def put(self, doc_id: str, revision: int, value: Any) -> None:
+        with self._lock:
+            old = self._items.get(doc_id)
+            if old is not None and old[0] > revision:
+                return
+            self._items[doc_id] = (revision, value)
+            self._items.move_to_end(doc_id)
+            while len(self._items) > self.size:
+                self._items.popitem(last=False)
+
+    def drop(self, doc_id: str) -> None:
+        with self._lock:
+            self._items.pop(doc_id, None)
+
+
+class _Service:
+    """State shared by the request handlers (kept on ``app.state.service``)."""
+
+    def __init__(self, store: Store, api_key, max_trace_points: int, cache_size: int):
+        self.store = store
+        self.api_key = api_key
+        self.max_trace_points = int(max_trace_points)
+        self.networks = _RevisionCache(cache_size)
+        self.observations = _RevisionCache(cache_size)
+
+    # -- networks ------------------------------------------------------------------------
+    def network(self, network_id: str, loc):
+        """The loaded network of a stored id (404 if absent), parsed at most once."""
+        rev = self.store.revision(NETWORK, network_id)
+        if rev is None:
+            raise _not_found("network", network_id, loc)
+
+        def load():
+            from planner.network import load_network
+
+            doc = self.store.get(NETWORK, network_id)
+            if doc is None:
+                raise _not_found("network", network_id, loc)
+            return load_network(doc.json())
+
+        return self.networks.get(network_id, rev, load)
+
+    def observation_store(self, network_id: str):
+        """The stored ObservationStore of a network, or ``None`` when nothing was observed."""
+        rev = self.store.revision(OBSERVATIONS, network_id)
+        if rev is None:
+            return None
+
+        def load():
+            from planner.observations import ObservationStore
+
+            doc = self.store.get(OBSERVATIONS, network_id)
+            if doc is None:
+                return None
+            return ObservationStore.from_records(doc.json()["records"])
+
+        return self.observations.get(network_id, rev, load)
+
+    # -- vehicles ------------------------------------------------------------------------
+    def vehicle(self, vehicle: Vehicle | None, vehicle_id: str | None) -> Vehicle:
+        if vehicle is not None:
+            return vehicle
+        doc = self.store.get(VEHICLE, vehicle_id)
+        if doc is None:
+            raise _not_found("vehicle", vehicle_id, ("body", "vehicle_id"))
+        return Vehicle.model_validate_json(doc.body)
+
+    # -- auth ----------------------------------------------------------------------------
+    def authorised(self, request: Request) -> bool:
+        if self.api_key is None:
+            return True
+        given = request.headers.get("x-api-key")
+        if given is None:
+            auth = request.headers.get("authorization", "")
+            if auth[:7].lower() == "bearer ":
+                given = auth[7:].strip()
+        return given is not None and hmac.compare_digest(
+            given.encode("utf-8", "surrogateescape"), self.api_key.encode()
+        )
+
+    def require_key(self, request: Request) -> None:
+        if not self.authorised(request):
+            raise _error(
+                401,
+                "this write needs the API key (X-API-Key header or Authorization: Bearer)",
+                ("header", "X-API-Key"),
+                "unauthorized",
+                headers={"WWW-Authenticate": "Bearer"},
+            )
+
+    def check_points(self, n: int, loc) -> None:
+        if n > self.max_trace_points:
+            raise _TooLarge(
+                f"trace of {n} points exceeds the limit of {self.max_trace_points} points", loc
+            )
+
+
+def _service(request: Request) -> _Service:
+    return request.app.state.service
+
+
+def _writer(request: Request, _key: str | None = Security(_api_key_header)) -> None:
+    _service(request).require_key(request)
+
+
+def _json_response(payload: bytes | str, status: int = 200) -> Response:
+    return Response(payload, status_code=status, media_type="application/json")
+
+
+def _page(total: int, limit: int, offset: int, count: int) -> dict:
+    nxt = offset + count
+    return {
+        "total": total,
+        "limit": limit,
+        "offset": offset,
+        "next_offset": nxt if nxt < total and count > 0 else None,
+    }
+
+
+def _network_info(doc: Document) -> dict:
+    return {
+        "id": doc.id,
+        "version": doc.version,
+        "created_at": doc.created_at,
+        "updated_at": doc.updated_at,
+        "nodes": int(doc.summary.get("nodes", 0)),
+        "edges": int(doc.summary.get("edges", 0)),
+        "chargers": int(doc.summary.get("chargers", 0)),
+    }
+
+
+def _vehicle_doc(doc: Document, created: bool | None = None) -> dict:
+    out = {
+        "id": doc.id,
+        "version": doc.version,
+        "created_at": doc.created_at,
+        "updated_at": doc.updated_at,
+        "vehicle": json.loads(doc.body),
+    }
+    if created is not None:
+        out["created"] = created
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# traces and estimates
+# --------------------------------------------------------------------------------------------
+def _trace(t: s.TraceIn):
+    from energy_model.trace import Trace
+
+    channels = {"power_w": t.power_w} if t.power_w is not None else {}
+    return Trace(t.time_s, t.lat_deg, t.lon_deg, t.elevation_m, channels=channels, name=t.name)
+
+
+def _vehicle_model(vehicle: Vehicle, terrain: str | None, loc):
+    """The energy_model vehicle for a planner vehicle on one terrain."""
+    from energy_model.extended import VehicleModel
+
+    if terrain is None:
+        if len(vehicle.Kt) != 1:
+            raise RequestValidationError(
+                [
+                    {
+                        "loc": [*loc, "terrain"],
+                        "msg": "the vehicle has several Kt terrains "
+                        f"({', '.join(sorted(vehicle.Kt))}): name one in terrain",
+                        "type": "missing",
+                    }
+                ]
+            )
+        terrain = next(iter(vehicle.Kt))
+    elif terrain not in vehicle.Kt:
+        raise RequestValidationError(
+            [
+                {
+                    "loc": [*loc, "terrain"],
+                    "msg": f"terrain {terrain!r} has no Kt in the vehicle "
+                    f"(vehicle.Kt has: {', '.join(sorted(vehicle.Kt))})",
+                    "type": "value_error",
+                }
+            ]
+        )
+    return VehicleModel.from_planner_vehicle(vehicle.model_dump(), terrain=terrain)
+
+
+def _finite(x) -> float | None:
+    try:
+        v = float(x)
+    except (TypeError, ValueError):
+        return None
+    return v if v == v and abs(v) != float("inf") else None
+
+
+def _series(values) -> list[float | None]:
+    import numpy as np
+
+    arr = np.asarray(values, dtype=float)
+    out = arr.tolist()
+    bad = ~np.isfinite(arr)
+    if bad.any():
+        for i in np.flatnonzero(bad):
+            out[i] = None
+    return out
+
+
+def _estimate(trace, vehicle_model, method: str, Q: int | None, include_series: bool) -> dict:
+    from energy_model.trip_energy import estimate_trip_energy
+
+    est = estimate_trip_energy(trace, vehicle_model, method=method, Q=Q)
+    t = est.time_s
+    out = {
+        "energy_wh": _finite(est.energy_wh),
+        "average_power_w": _finite(est.average_power_w),
+        "duration_s": _finite(t[-1] - t[0]) if len(t) else None,
+        "distance_m": _finite(est.distance_m),
+        "Q": int(est.Q),
+        "noise_sigma_m": _finite(est.noise_sigma_m),
+        "method": str(est.method),
+        "points": len(trace),
+        "series": None,
+    }
+    if include_series:
+        out["series"] = {
+            "time_s": _series(est.time_s),
+            "speed_mps": _series(est.speed_mps),
+            "power_w": _series(est.power_w),
+        }
+    return out
+
+
+_FORMATS = ("csv", "gpx", "nmea")
+_MULTIPART_SCHEMA = {
+    "type": "object",
+    "required": ["file"],
+    "properties": {
+        "file": {"type": "string", "format": "binary", "description": "CSV, GPX or NMEA trace"},
+        "format": {
+            "type": "string",
+            "enum": list(_FORMATS),
+            "description": "File format; from the file name's extension if absent",
+        },
+        "vehicle": {"type": "string", "description": "Vehicle as JSON text (or give vehicle_id)"},
+        "vehicle_id": {"type": "string", "pattern": s.ID_PATTERN},
+        "terrain": {"type": "string", "minLength": 1},
+        "method": {"type": "string", "enum": ["proposed", "two_point", "unbiased"]},
+        "Q": {"type": "integer", "minimum": 1, "maximum": 200},
+        "include_series": {"type": "boolean"},
+    },
+}
+
+
+# --------------------------------------------------------------------------------------------
+# the application
+# --------------------------------------------------------------------------------------------
+def create_app(
+    db_path: str | None = None,
+    *,
+    api_key: str | None = None,
+    max_body_bytes: int = DEFAULT_MAX_BODY_BYTES,
+    max_trace_points: int = DEFAULT_MAX_TRACE_POINTS,
+    network_cache_size: int = 16,
+) -> FastAPI:
+    """Build the evplan HTTP API.
+
+    Parameters
+    ----------
+    db_path : str or None
+        SQLite database file (created if absent); ``None`` for an in-memory database that
+        lives as long as the app.
+    api_key : str or None
+        When given, every write (PUT, DELETE, observations, stored calibrations) must carry it
+        as ``X-API-Key`` or ``Authorization: Bearer``; reads and route queries stay open.
+    max_body_bytes : int
+        Largest accepted request body [bytes]; larger gets 413.
+    max_trace_points : int
+        Largest accepted GNSS trace [samples]; larger gets 413.
+    network_cache_size : int
+        How many loaded networks (and observation stores) are kept in memory.
+
+    Returns
+    -------
+    fastapi.FastAPI
+    """
+    if max_body_bytes <= 0:
+        raise ValueError("max_body_bytes must be positive")
+    if max_trace_points <= 1:
+        raise ValueError("max_trace_points must be at least 2")
+    if api_key is not None and not api_key:
+        raise ValueError("api_key must not be empty (use None for no key)")
+
+    store = Store(db_path)
+    service = _Service(store, api_key, max_trace_points, network_cache_size)
+    app = FastAPI(
+        title="evplan",
+        version=API_VERSION,
+        description=(
+            "Energy-aware route planning for off-road electric vehicles: battery-feasible "
+            "routes with charging stops, power and trip energy estimated from GNSS positions, "
+            "calibration of the tractive model, and stored networks and vehicles.\n\n"
+            'Errors: `{"detail": [{"loc": [...], "msg": "...", "type": "..."}]}` '
+            "with 422 (invalid field, unknown node or terrain), 404 (unknown id), 413 (too "
+            "large), 401 (write without the API key)."
+        ),
+        separate_input_output_schemas=False,
+    )
+    app.state.service = service
+    app.add_middleware(_BodyLimit, max_bytes=max_body_bytes)
+    _install_error_handlers(app)
+
+    id_path = Path(..., pattern=s.ID_PATTERN, description="Stored document id")
+
+    # -- health ------------------------------------------------------------------------------
+    @app.get("/healthz", response_model=s.Health, tags=["service"])
+    def healthz() -> dict:
+        store.revision(NETWORK, "")  # the database answers
+        return {
+            "status": "ok",
+            "version": API_VERSION,
+            "database": "memory" if store.path == ":memory:" else "sqlite",
+        }
+
+    # -- routes ------------------------------------------------------------------------------
+    @app.post(
+        "/v1/routes",
+        response_model=Answer,
+        responses=_READ_ERRORS,
+        tags=["routes"],
+        summary="Plan a battery-feasible route",
+    )
+    def post_route(req: s.RouteRequest):
+        """The planner's query and answer; network and vehicle inline or by stored id.
+
+        The battery is the query's, else the vehicle's own. Observations recorded on a stored
+        network (``POST /v1/networks/{id}/observations``) are used for its edges.
+        """
+        import planner
+        from planner.models import Query as PlannerQuery
+
+        vehicle = service.vehicle(req.vehicle, req.vehicle_id)
+        battery = req.battery if req.battery is not None else vehicle.battery
+        network = observations = None
+        if req.network_id is not None:
+            network = service.network(req.network_id, ("body", "network_id"))
+            observations = service.observation_store(req.network_id)
+        query = PlannerQuery.model_construct(
+            network=req.network,
+            vehicle=vehicle,
+            battery=battery,
+            origin=req.origin,
+            destination=req.destination,
+            objective=req.objective,
+            payload_kg=req.payload_kg,
+        )
+        try:
+            if observations is not None:
+                answer = planner.plan(query, network, observations=observations)
+            else:
+                answer = planner.plan(query, network)
+        except RouteInfeasible as exc:
+            answer = Answer(feasible=False, reason=exc.reason)
+        return _json_response(answer.model_dump_json())
+
+    # -- networks ----------------------------------------------------------------------------
+    @app.put(
+        "/v1/networks/{network_id}",
+        response_model=s.NetworkPut,
+        responses={201: {"model": s.NetworkPut, "description": "Created"}, **_WRITE_ERRORS},
+        tags=["networks"],
+        dependencies=[Depends(_writer)],
+        summary="Store a network",
+    )
+    def put_network(spec: NetworkSpec, network_id: str = id_path):
+        """Validate, store and index a network (200 replaced, 201 created)."""
+        from planner.network import load_network
+
+        network = load_network(spec)  # validates references, terrains, geometry
+        summary = {
+            "nodes": len(spec.nodes),
+            "edges": len(spec.edges),
+            "chargers": len(spec.chargers),
+        }
+        doc = store.put(
+            NETWORK, network_id, spec.model_dump_json(exclude_none=True), summary=summary
+        )
+        service.networks.put(network_id, doc.revision, network)
+        created = doc.version == 1
+        return JSONResponse(
+            {**_network_info(doc), "created": created}, status_code=201 if created else 200
+        )
+
+    @app.get(
+        "/v1/networks/{network_id}",
+        response_model=s.NetworkDocument,
+        responses=_READ_ERRORS,
+        tags=["networks"],
+    )
+    def get_network(network_id: str = id_path):
+        doc = store.get(NETWORK, network_id)
+        if doc is None:
+            raise _not_found("network", network_id, ("path", "network_id"))
+        head = json.dumps(_network_info(doc))[:-1]
+        # The stored body is the validated NetworkSpec's JSON: embed it without re-parsing.
+        return _json_response(f'{head}, "network": {doc.body}}}')
+
+    @app.delete(
+        "/v1/networks/{network_id}",
+        response_model=s.Deleted,
+        responses=_WRITE_ERRORS,
+        tags=["networks"],
+        dependencies=[Depends(_writer)],
+    )
+    def delete_network(network_id: str = id_path):
+        """Delete a network and its observations."""
+        n = store.delete_many([(NETWORK, network_id), (OBSERVATIONS, network_id)])
+        service.networks.drop(network_id)
+        service.observations.drop(network_id)
+        if store.get(NETWORK, network_id) is None and n == 0:
+            raise _not_found("network", network_id, ("path", "network_id"))
+        return {"id": network_id, "deleted": True}
+
+    @app.get(
+        "/v1/networks", response_model=s.NetworkPage, responses=_READ_ERRORS, tags=["networks"]
+    )
+    def list_networks(
+        limit: int = Query(50, ge=1, le=1000, description="Page size"),
+        offset: int = Query(0, ge=0, le=2**62, description="Items to skip"),
+    ):
+        items, total = store.list(NETWORK, limit=limit, offset=offset)
+        return {
+            "items": [_network_info(d) for d in items],
+            **_page(total, limit, offset, len(items)),
+        }
+
+    # -- observations --------------------------------------------------------------------
+    @app.post(
+        "/v1/networks/{network_id}/observations",
+        response_model=s.ObservationResponse,
+        responses=_WRITE_ERRORS,
+        tags=["networks"],
+        dependencies=[Depends(_writer)],
+        summary="Record GNSS traversals of a stored network",
+    )
+    def post_observations(req: s.ObservationRequest, network_id: str = id_path):
+        """Traces of traversals -> per-edge consumption updates (the planner's observation
+        rule); later route queries on this network use them."""
+        from planner.observations import ObservationStore, observations_from_trace
+
+        network = service.network(network_id, ("path", "network_id"))
+        vehicle = service.vehicle(req.vehicle, req.vehicle_id)
+        for i, t in enumerate(req.traces):
+            service.check_points(len(t.time_s), ("body", "traces", i))
+        recorded = []
+        for i, t in enumerate(req.traces):
+            try:
+                recorded.extend(
+                    observations_from_trace(network, _trace(t), vehicle, req.payload_kg)
+                )
+            except PlannerError as exc:
+                loc = ["body", "traces", i, *_field_loc(exc.field)]
+                raise RequestValidationError(
+                    [{"loc": loc, "msg": str(exc), "type": type(exc).__name__}]
+                ) from exc
+            except ValueError as exc:
+                raise RequestValidationError(
+                    [{"loc": ["body", "traces", i], "msg": str(exc), "type": "value_error"}]
+                ) from exc
+        obs_items = [_observation_kwargs(o) for o in recorded]
+
+        def merge(current: Document | None):
+            obs = ObservationStore.from_records(current.json()["records"] if current else [])
+            for kw in obs_items:
+                obs.record(**kw)
+            records = obs.to_records()
+            return json.dumps({"records": records}), {"edges": len(records)}
+
+        doc = store.update(OBSERVATIONS, network_id, merge)
+        return {
+            "network_id": network_id,
+            "traversals": int(sum(kw.get("count", 1) for kw in obs_items)),
+            "edges_updated": len({(kw["source"], kw["target"]) for kw in obs_items}),
+            "energy_wh": float(sum(kw["energy_wh"] * kw.get("count", 1) for kw in obs_items)),
+            "version": doc.version,
+        }
+
+    @app.get(
+        "/v1/networks/{network_id}/observations",
+        response_model=s.ObservationsDocument,
+        responses=_READ_ERRORS,
+        tags=["networks"],
+    )
+    def get_observations(network_id: str = id_path):
+        if store.revision(NETWORK, network_id) is None:
+            raise _not_found("network", network_id, ("path", "network_id"))
+        doc = store.get(OBSERVATIONS, network_id)
+        if doc is None:
+            return {"network_id": network_id, "version": 0, "updated_at": 0.0, "records": []}
+        return {
+            "network_id": network_id,
+            "version": doc.version,
+            "updated_at": doc.updated_at,
+            "records": doc.json()["records"],
+        }
+
+    # -- vehicles ----------------------------------------------------------------------------
+    @app.put(
+        "/v1/vehicles/{vehicle_id}",
+        response_model=s.VehicleDocument,
+        responses={201: {"model": s.VehicleDocument, "description": "Created"}, **_WRITE_ERRORS},
+        tags=["vehicles"],
+        dependencies=[Depends(_writer)],
+    )
+    def put_vehicle(vehicle: Vehicle, vehicle_id: str = id_path):
+        """Store a vehicle (200 replaced, 201 created)."""
+        doc = store.put(VEHICLE, vehicle_id, vehicle.model_dump_json(exclude_none=True), summary={})
+        created = doc.version == 1
+        return JSONResponse(_vehicle_doc(doc, created), status_code=201 if created else 200)
+
+    @app.get(
+        "/v1/vehicles/{vehicle_id}",
+        response_model=s.VehicleDocument,
+        responses=_READ_ERRORS,
+        tags=["vehicles"],
+    )
+    def get_vehicle(vehicle_id: str = id_path):
+        doc = store.get(VEHICLE, vehicle_id)
+        if doc is None:
+            raise _not_found("vehicle", vehicle_id, ("path", "vehicle_id"))
+        return _vehicle_doc(doc)
+
+    @app.delete(
+        "/v1/vehicles/{vehicle_id}",
+        response_model=s.Deleted,
+        responses=_WRITE_ERRORS,
+        tags=["vehicles"],
+        dependencies=[Depends(_writer)],
+    )
+    def delete_vehicle(vehicle_id: str = id_path):
+        if not store.delete(VEHICLE, vehicle_id):
+            raise _not_found("vehicle", vehicle_id, ("path", "vehicle_id"))
+        return {"id": vehicle_id, "deleted": True}
+
+    @app.get(
+        "/v1/vehicles", response_model=s.VehiclePage, responses=_READ_ERRORS, tags=["vehicles"]
+    )
+    def list_vehicles(
+        limit: int = Query(50, ge=1, le=1000, description="Page size"),
+        offset: int = Query(0, ge=0, le=2**62, description="Items to skip"),
+    ):
+        items, total = store.list(VEHICLE, limit=limit, offset=offset)
+        full = [store.get(VEHICLE, d.id) for d in items]
+        docs = [_vehicle_doc(d) for d in full if d is not None]
+        return {"items": docs, **_page(total, limit, offset, len(items))}
+
+    # -- estimates ---------------------------------------------------------------------------
+    @app.post(
+        "/v1/estimates",
+        response_model=s.EstimateResponse,
+        responses={**_READ_ERRORS, 415: {**_ERR, "description": "Unsupported media type"}},
+        tags=["estimates"],
+        summary="Power and trip energy from a GNSS trace",
+        openapi_extra={
+            "requestBody": {
+                "required": True,
+                "content": {
+                    "application/json": {
+                        "schema": {"$ref": "#/components/schemas/EstimateRequest"}
+                    },
+                    "multipart/form-data": {"schema": _MULTIPART_SCHEMA},
+                },
+            }
+        },
+    )
+    async def post_estimate(request: Request):
+        """A GNSS trace (JSON, or an uploaded CSV / GPX / NMEA file) and a vehicle -> average
+        power, trip energy, the IPC series, the chosen queue size Q and the noise estimate."""
+        ctype = request.headers.get("content-type", "").split(";")[0].strip().lower()
+        if ctype == "multipart/form-data":
+            trace, req = await _estimate_from_form(request, service)
+        elif ctype in ("application/json", "") or ctype.endswith("+json"):
+            raw = await request.body()
+            try:
+                req = s.EstimateRequest.model_validate_json(raw)
+            except ValidationError as exc:
+                raise _validation_error(exc) from exc
+            service.check_points(len(req.trace.time_s), ("body", "trace"))
+            trace = _trace(req.trace)
+        else:
+            raise _error(
+                415,
+                f"unsupported content type {ctype!r}: send JSON or multipart/form-data",
+                ("header", "content-type"),
+                "unsupported_media_type",
+            )
+
+        def compute():
+            vehicle = service.vehicle(req.vehicle, req.vehicle_id)
+            model = _vehicle_model(vehicle, req.terrain, ("body",))
+            return _estimate(trace, model, req.method, req.Q, req.include_series)
+
+        return await run_in_threadpool(compute)
+
+    # -- calibrations ------------------------------------------------------------------------
+    @app.post(
+        "/v1/calibrations",
+        response_model=s.CalibrationResponse,
+        responses=_WRITE_ERRORS,
+        tags=["calibrations"],
+        summary="Identify Km, Kv and Kt per terrain from trials",
+    )
+    def post_calibration(req: s.CalibrationRequest, request: Request):
+        """Trials with electrical monitoring (per-trial mean speed and power, by terrain) ->
+        vehicle parameters with 95 % confidence intervals, optionally stored as a vehicle
+        (``store_as``; a write, so it needs the API key when one is configured)."""
+        if req.store_as is not None:
+            service.require_key(request)
+        from energy_model.identification import identify_parameters
+
+        speeds = [t.mean_speed_mps for t in req.trials]
+        powers = [t.mean_power_w for t in req.trials]
+        terrains = [t.terrain for t in req.trials]
+        fit = identify_parameters(speeds, powers, terrains)
+        out = _calibration_out(fit, len(req.trials))
+        if req.vehicle is not None:
+            base = req.vehicle.model_dump()
+            vehicle = Vehicle(**base, Km=out["Km"], Kv=out["Kv"], Kt=out["Kt"])
+            out["vehicle"] = vehicle.model_dump()
+            if req.store_as is not None:
+                doc = store.put(
+                    VEHICLE, req.store_as, vehicle.model_dump_json(exclude_none=True), summary={}
+                )
+                out["vehicle_id"] = req.store_as
+                out["version"] = doc.version
+        return out
+
+    _patch_openapi(app)
+    return app
+
+
+def _observation_kwargs(o) -> dict:
+    """One observation from ``observations_from_trace`` as ``ObservationStore.record`` kwargs."""
+    keys = ("source", "target", "payload_kg", "energy_wh", "count")
+    if isinstance(o, dict):
+        d = dict(o)
+    else:
+        d = {k: getattr(o, k) for k in keys if hasattr(o, k)}
+    return {k: d[k] for k in keys if k in d}
+
+
+def _calibration_out(fit, n_trials: int) -> dict:
+    import numpy as np
+
+    Kt = {str(k): float(v) for k, v in dict(fit.Kt).items()}
+    ci_raw = getattr(fit, "confidence_intervals", None) or {}
+    ci: dict[str, list[float | None]] = {}
+    for name, value in dict(ci_raw).items():
+        if isinstance(value, dict):  # {"Kt": {terrain: (lo, hi)}}
+            for sub, pair in value.items():
+                ci[f"{name}[{sub}]"] = [_finite(p) for p in pair]
+        else:
+            ci[str(name)] = [_finite(p) for p in value]
+    residuals = getattr(fit, "residuals", None)
+    if residuals is None:
+        residuals = getattr(fit, "residuals_w", [])
+    return {
+        "Km": float(fit.Km),
+        "Kv": float(fit.Kv),
+        "Kt": Kt,
+        "confidence_intervals": ci,
+        "residuals_w": _series(np.asarray(residuals, dtype=float).ravel()),
+        "trials": n_trials,
+        "vehicle": None,
+        "vehicle_id": None,
+        "version": None,
+    }
+
+
+async def _estimate_from_form(request: Request, service: _Service):
+    from starlette.datastructures import UploadFile
+
+    try:
+        form = await request.form(max_files=1, max_fields=20)
+    except HTTPException:
+        raise
+    except Exception as exc:  # malformed multipart framing
+        raise _error(422, f"malformed multipart body: {exc}", ("body",), "value_error") from exc
+    upload = form.get("file")
+    if not isinstance(upload, UploadFile):
+        raise RequestValidationError(
+            [
+                {
+                    "loc": ["body", "file"],
+                    "msg": "upload the trace as the file field",
+                    "type": "missing",
+                }
+            ]
+        )
+    fields: dict[str, Any] = {}
+    for key in ("vehicle_id", "terrain", "method", "Q", "include_series"):
+        value = form.get(key)
+        if isinstance(value, str) and value != "":
+            fields[key] = value
+    vehicle_txt = form.get("vehicle")
+    if isinstance(vehicle_txt, str) and vehicle_txt != "":
+        try:
+            fields["vehicle"] = json.loads(vehicle_txt)
+        except json.JSONDecodeError as exc:
+            raise RequestValidationError(
+                [
+                    {
+                        "loc": ["body", "vehicle"],
+                        "msg": f"vehicle is not JSON: {exc}",
+                        "type": "json_invalid",
+                    }
+                ]
+            ) from exc
+    fmt = form.get("format")
+    if not isinstance(fmt, str) or fmt == "":
+        name = (upload.filename or "").lower()
+        for ext in (".gz", ""):
+            name = name[: -len(ext)] if ext and name.endswith(ext) else name
+        fmt = next((f for f in _FORMATS if name.endswith("." + f)), None)
+        if name.endswith((".txt", ".nmea", ".log")) and fmt is None:
+            fmt = "nmea"
+        if fmt is None:
+            raise RequestValidationError(
+                [
+                    {
+                        "loc": ["body", "format"],
+                        "msg": "give format (csv, gpx or nmea): the file "
+                        "name has no known extension",
+                        "type": "missing",
+                    }
+                ]
+            )
+    elif fmt not in _FORMATS:
+        raise RequestValidationError(
+            [
+                {
+                    "loc": ["body", "format"],
+                    "msg": f"format must be one of {', '.join(_FORMATS)}",
+                    "type": "enum",
+                }
+            ]
+        )
+    # Validate the other fields with the JSON model (a dummy trace stands in for the file).
+    try:
+        req = s.EstimateRequest.model_validate(
+            {
+                **fields,
+                "trace": {"time_s": [0.0, 1.0], "lat_deg": [0.0, 0.0], "lon_deg": [0.0, 0.0]},
+            }
+        )
+    except ValidationError as exc:
+        raise _validation_error(exc) from exc
+    data = await upload.read()
+
+    def parse():
+        from energy_model.readers import read_trace
+
+        try:
+            return read_trace(data, format=fmt)
+        except (ValueError, KeyError) as exc:
+            msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else str(exc)
+            raise RequestValidationError(
+                [
+                    {
+                        "loc": ["body", "file"],
+                        "msg": f"cannot read the {fmt} trace: {msg}",
+                        "type": "value_error",
+                    }
+                ]
+            ) from exc
+
+    trace = await run_in_threadpool(parse)
+    service.check_points(len(trace), ("body", "file"))
+    return trace, req
+
+
+def _patch_openapi(app: FastAPI) -> None:
+    """Add the models used only through ``openapi_extra`` to the schema's components."""
+    base = app.openapi
+
+    def openapi():
+        if app.openapi_schema is not None:
+            return app.openapi_schema
+        schema = base()
+        comps = schema.setdefault("components", {}).setdefault("schemas", {})
+        extra = s.EstimateRequest.model_json_schema(ref_template="#/components/schemas/{model}")
+        for name, sub in extra.pop("$defs", {}).items():
+            comps.setdefault(name, sub)
+        comps.setdefault("EstimateRequest", extra)
+        app.openapi_schema = schema
+        return schema
+
+    app.openapi = openapi
