@@ -26,8 +26,10 @@ repeats explicitly, the same way everywhere:
 from __future__ import annotations
 
 import csv
+import functools
 import gzip
 import io
+import operator
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -43,6 +45,14 @@ __all__ = [
     "read_motives_manifest",
     "list_motives_trips",
     "list_motives_lab",
+    "CsvColumns",
+    "read_csv_trace",
+    "write_csv_trace",
+    "read_gpx",
+    "write_gpx",
+    "read_nmea",
+    "read_trace",
+    "KNOT_MPS",
 ]
 
 # --------------------------------------------------------------------------------------
@@ -373,3 +383,705 @@ def read_motives_manifest(path) -> dict[str, dict]:
             raise ValueError(f"{label}: line {lineno}: duplicate id {rid!r}")
         out[rid] = rec
     return out
+
+
+# --------------------------------------------------------------------------------------
+# generic traces: common handling of repeated and unsorted times
+
+_DUPLICATE_POLICIES = ("drop", "error")
+
+
+def _check_duplicates_arg(duplicates: str) -> str:
+    if duplicates not in _DUPLICATE_POLICIES:
+        raise ValueError(f"duplicates must be one of {_DUPLICATE_POLICIES}, got {duplicates!r}")
+    return duplicates
+
+
+def _monotone_keep(time_s: np.ndarray, where: list[str], duplicates: str, label: str) -> np.ndarray:
+    """Mask of the samples to keep: repeated times dropped (or rejected), backward steps rejected.
+
+    ``where[i]`` describes sample i's origin (``"line 12"``, ``"track point 4"``) for messages.
+    """
+    n = time_s.shape[0]
+    keep = np.ones(n, dtype=bool)
+    if n < 2:
+        return keep
+    d = np.diff(time_s)
+    if np.any(d < 0):
+        i = int(np.argmax(d < 0)) + 1
+        raise ValueError(
+            f"{label}: time goes backwards at {where[i]} "
+            f"({float(time_s[i])!r} s after {float(time_s[i - 1])!r} s); sort the input first"
+        )
+    rep = np.concatenate(([False], d == 0))
+    if rep.any():
+        if duplicates == "error":
+            i = int(np.argmax(rep))
+            raise ValueError(f"{label}: repeated time {float(time_s[i])!r} s at {where[i]}")
+        keep &= ~rep
+    return keep
+
+
+def _require_samples(n: int, label: str) -> None:
+    if n == 0:
+        raise ValueError(f"{label}: no samples with a time and a position")
+
+
+# --------------------------------------------------------------------------------------
+# CSV
+
+_TIME_KINDS = ("auto", "seconds", "iso8601", "epoch_s", "epoch_ms")
+_TIME_ALIASES = ("time_s", "t_s", "time", "timestamp", "t", "datetime", "date_time", "utc")
+_LAT_ALIASES = ("lat_deg", "lat", "latitude")
+_LON_ALIASES = ("lon_deg", "lon", "lng", "long", "longitude")
+_ELEV_ALIASES = (
+    "elevation_m",
+    "elevation",
+    "ele",
+    "alt_m",
+    "altitude_m",
+    "alt",
+    "altitude",
+    "height_m",
+    "height",
+)
+
+
+@dataclass(frozen=True)
+class CsvColumns:
+    """Column mapping of a CSV trace (header row required).
+
+    Parameters
+    ----------
+    time : str or None
+        Time column. ``None`` picks the first header (case-insensitive) among
+        ``time_s, t_s, time, timestamp, t, datetime, date_time, utc``.
+    time_kind : {"auto", "seconds", "iso8601", "epoch_s", "epoch_ms"}
+        ``"seconds"``: seconds from any origin, kept as they are [s]. ``"iso8601"``:
+        timestamps such as ``2020-05-14T22:10:46.5Z`` converted to seconds since the Unix
+        epoch, UTC (a timestamp without offset is taken as UTC). ``"epoch_s"`` /
+        ``"epoch_ms"``: Unix time in seconds / milliseconds. ``"auto"``: numbers are
+        seconds, anything else must be ISO-8601.
+    lat, lon : str or None
+        Latitude / longitude columns in decimal degrees [deg]. ``None`` picks among
+        ``lat_deg, lat, latitude`` and ``lon_deg, lon, lng, long, longitude``.
+    elevation : str or None
+        Height column [m]. ``None`` picks among ``elevation_m, elevation, ele, alt_m,
+        altitude_m, alt, altitude, height_m, height`` when present; a trace without one has
+        ``elevation_m = None``. ``""`` means: never read an elevation.
+    channels : mapping of str to str, or None
+        Extra columns to keep, ``{csv_column: channel_name}`` (name it with its unit,
+        e.g. ``{"can_speed": "speed_mps"}``). ``None`` keeps every other column whose
+        values are all numbers, under its own header name.
+    negate_lon : bool
+        Negate longitudes, for files that write west longitudes without a sign.
+    delimiter : str
+        Field separator.
+    """
+
+    time: str | None = None
+    time_kind: str = "auto"
+    lat: str | None = None
+    lon: str | None = None
+    elevation: str | None = None
+    channels: dict | None = None
+    negate_lon: bool = False
+    delimiter: str = ","
+
+    def __post_init__(self) -> None:
+        if self.time_kind not in _TIME_KINDS:
+            raise ValueError(f"time_kind must be one of {_TIME_KINDS}, got {self.time_kind!r}")
+        if not isinstance(self.delimiter, str) or len(self.delimiter) != 1:
+            raise ValueError(f"delimiter must be a single character, got {self.delimiter!r}")
+        if self.channels is not None:
+            if not hasattr(self.channels, "items"):
+                raise ValueError("channels must be a mapping {csv_column: channel_name} or None")
+            for k, v in self.channels.items():
+                if not isinstance(k, str) or not isinstance(v, str) or not v:
+                    raise ValueError(f"channels: bad entry {k!r}: {v!r}")
+
+
+def _pick_column(header: list[str], wanted: str | None, aliases, what: str, label: str):
+    lower = {h.lower(): h for h in reversed(header)}
+    if wanted is not None:
+        if wanted in header:
+            return wanted
+        if wanted.lower() in lower:
+            return lower[wanted.lower()]
+        raise ValueError(f"{label}: {what} column {wanted!r} not found; header is {header}")
+    for a in aliases:
+        if a in lower:
+            return lower[a]
+    return None
+
+
+def _parse_iso(text: str, column: str, line: int, label: str) -> float:
+    from datetime import datetime, timezone
+
+    s = text.strip()
+    if s.endswith(("Z", "z")):
+        s = s[:-1] + "+00:00"
+    try:
+        stamp = datetime.fromisoformat(s)
+    except ValueError:
+        raise ValueError(
+            f"{label}: column {column!r}, line {line}: not an ISO-8601 timestamp: {text!r}"
+        ) from None
+    if stamp.tzinfo is None:
+        stamp = stamp.replace(tzinfo=timezone.utc)
+    return stamp.timestamp()
+
+
+def _all_numeric(values: list[str]) -> bool:
+    try:
+        arr = np.array(values, dtype=float)
+    except ValueError:
+        return False
+    return bool(np.all(np.isfinite(arr)))
+
+
+def read_csv_trace(
+    source, columns: CsvColumns | None = None, *, duplicates: str = "drop", name: str | None = None
+) -> Trace:
+    """Read a trace from a CSV file with a header row.
+
+    Parameters
+    ----------
+    source : str, os.PathLike, bytes or file-like
+        The CSV (plain or gzip).
+    columns : CsvColumns or None
+        Column mapping; ``None`` uses ``CsvColumns()`` (``time_s``/``lat_deg``/``lon_deg``/
+        ``elevation_m`` and their common aliases, see :class:`CsvColumns`).
+    duplicates : {"drop", "error"}
+        Rows whose time repeats the previous row's: dropped (first kept) or an error.
+        Times that go backwards are always an error.
+    name : str or None
+        Trace name; default the file name without extensions.
+
+    Returns
+    -------
+    Trace
+        Times [s] as described by ``columns.time_kind``; positions [deg]; channels.
+
+    Raises
+    ------
+    ValueError
+        Missing column, a cell that is not a number (naming column and line), a row of the
+        wrong length, backward or (with ``duplicates="error"``) repeated times.
+    """
+    cols = CsvColumns() if columns is None else columns
+    if not isinstance(cols, CsvColumns):
+        raise ValueError(f"columns must be a CsvColumns, got {type(columns).__name__}")
+    _check_duplicates_arg(duplicates)
+    label = _source_label(source)
+    reader = csv.reader(io.StringIO(_read_source_text(source)), delimiter=cols.delimiter)
+    try:
+        header = [h.strip() for h in next(reader)]
+    except StopIteration:
+        raise ValueError(f"{label}: empty file (no header row)") from None
+    lines: list[int] = []
+    rows: list[list[str]] = []
+    for lineno, r in enumerate(reader, start=2):
+        if not r or all(not c.strip() for c in r):
+            continue
+        if len(r) != len(header):
+            raise ValueError(f"{label}: line {lineno} has {len(r)} fields, expected {len(header)}")
+        rows.append([c.strip() for c in r])
+        lines.append(lineno)
+    if not rows:
+        raise ValueError(f"{label}: no data rows")
+
+    tcol = _pick_column(header, cols.time, _TIME_ALIASES, "time", label)
+    latcol = _pick_column(header, cols.lat, _LAT_ALIASES, "latitude", label)
+    loncol = _pick_column(header, cols.lon, _LON_ALIASES, "longitude", label)
+    for what, c in (("time", tcol), ("latitude", latcol), ("longitude", loncol)):
+        if c is None:
+            raise ValueError(
+                f"{label}: no {what} column found in header {header}; name it with CsvColumns"
+            )
+    if cols.elevation == "":
+        zcol = None
+    else:
+        zcol = _pick_column(header, cols.elevation, _ELEV_ALIASES, "elevation", label)
+
+    index = {h: j for j, h in enumerate(header)}
+
+    def column(c: str) -> list[str]:
+        j = index[c]
+        return [r[j] for r in rows]
+
+    def floats(c: str) -> np.ndarray:
+        values = column(c)
+        out = np.empty(len(values))
+        for i, v in enumerate(values):
+            try:
+                out[i] = float(v)
+            except ValueError:
+                raise ValueError(
+                    f"{label}: column {c!r}, line {lines[i]}: not a number: {v!r}"
+                ) from None
+            if not np.isfinite(out[i]):
+                raise ValueError(f"{label}: column {c!r}, line {lines[i]}: NaN or infinite value")
+        return out
+
+    raw_t = column(tcol)
+    kind = cols.time_kind
+    if kind == "auto":
+        kind = "seconds" if _all_numeric(raw_t) else "iso8601"
+    if kind == "iso8601":
+        t = np.array([_parse_iso(v, tcol, lines[i], label) for i, v in enumerate(raw_t)])
+    else:
+        t = floats(tcol)
+        if kind == "epoch_ms":
+            t = t / 1000.0
+    lat = floats(latcol)
+    lon = floats(loncol)
+    if cols.negate_lon:
+        lon = -lon
+    for c, arr, lim in ((latcol, lat, 90.0), (loncol, lon, 180.0)):
+        bad = np.abs(arr) > lim
+        if bad.any():
+            i = int(np.argmax(bad))
+            raise ValueError(
+                f"{label}: column {c!r}, line {lines[i]}: {float(arr[i])!r} "
+                f"outside [-{lim:g}, {lim:g}]"
+            )
+    z = floats(zcol) if zcol is not None else None
+
+    used = {tcol, latcol, loncol, zcol}
+    channels: dict[str, np.ndarray] = {}
+    if cols.channels is None:
+        for c in header:
+            if c not in used and _all_numeric(column(c)):
+                channels[c] = floats(c)
+    else:
+        for c, chan in cols.channels.items():
+            found = _pick_column(header, c, (), "channel", label)
+            channels[chan] = floats(found)
+
+    keep = _monotone_keep(t, [f"line {n}" for n in lines], duplicates, label)
+    if name is None:
+        name = _stem(Path(label)) if label != "<input>" else ""
+    return Trace(
+        time_s=t[keep],
+        lat_deg=lat[keep],
+        lon_deg=lon[keep],
+        elevation_m=None if z is None else z[keep],
+        channels={k: v[keep] for k, v in channels.items()},
+        name=name,
+    )
+
+
+def write_csv_trace(trace: Trace, target=None) -> str:
+    """Write a trace as CSV (``time_s,lat_deg,lon_deg[,elevation_m],<channels>``).
+
+    The inverse of :func:`read_csv_trace` with default columns: full float precision
+    (``repr``), header row, ``\\n`` line ends.
+
+    Parameters
+    ----------
+    trace : Trace
+        The trace to write.
+    target : str, os.PathLike, text file-like or None
+        Where to write; ``None`` only returns the text.
+
+    Returns
+    -------
+    str
+        The CSV text.
+    """
+    if not isinstance(trace, Trace):
+        raise ValueError(f"trace must be a Trace, got {type(trace).__name__}")
+    names = ["time_s", "lat_deg", "lon_deg"]
+    cols = [trace.time_s, trace.lat_deg, trace.lon_deg]
+    if trace.elevation_m is not None:
+        names.append("elevation_m")
+        cols.append(trace.elevation_m)
+    for k, v in trace.channels.items():
+        names.append(k)
+        cols.append(v)
+    buf = io.StringIO()
+    buf.write(",".join(names) + "\n")
+    for row in zip(*cols, strict=True):
+        buf.write(",".join(repr(float(x)) for x in row) + "\n")
+    text = buf.getvalue()
+    if target is not None:
+        if isinstance(target, (str, os.PathLike)):
+            Path(target).write_text(text)
+        else:
+            target.write(text)
+    return text
+
+
+# --------------------------------------------------------------------------------------
+# GPX
+
+
+def read_gpx(source, *, duplicates: str = "drop", name: str | None = None) -> Trace:
+    """Read the track points of a GPX file (gpxpy).
+
+    All tracks and segments are concatenated in file order. Every track point must carry a
+    time; elevations are read when every point has one (else ``elevation_m`` is None).
+    Routes and waypoints are ignored.
+
+    Parameters
+    ----------
+    source : str, os.PathLike, bytes or file-like
+        The GPX document (plain or gzip).
+    duplicates : {"drop", "error"}
+        Points whose time repeats the previous point's: dropped or an error.
+    name : str or None
+        Trace name; default the first track's name, else the file name.
+
+    Returns
+    -------
+    Trace
+        ``time_s`` = seconds since the Unix epoch, UTC (a time without zone is taken as
+        UTC) [s]; positions [deg]; ``elevation_m`` [m] or None.
+    """
+    import gpxpy
+    import gpxpy.gpx
+
+    _check_duplicates_arg(duplicates)
+    label = _source_label(source)
+    text = _read_source_text(source)
+    try:
+        doc = gpxpy.parse(text)
+    except gpxpy.gpx.GPXException as exc:
+        raise ValueError(f"{label}: not a valid GPX document ({exc})") from exc
+    from datetime import timezone
+
+    t, lat, lon, z, where = [], [], [], [], []
+    k = 0
+    for ti, track in enumerate(doc.tracks):
+        for si, seg in enumerate(track.segments):
+            for pi, p in enumerate(seg.points):
+                k += 1
+                loc = f"track {ti + 1} segment {si + 1} point {pi + 1}"
+                if p.time is None:
+                    raise ValueError(f"{label}: {loc} has no <time>")
+                stamp = p.time if p.time.tzinfo else p.time.replace(tzinfo=timezone.utc)
+                t.append(stamp.timestamp())
+                lat.append(p.latitude)
+                lon.append(p.longitude)
+                z.append(p.elevation)
+                where.append(loc)
+    _require_samples(len(t), label)
+    t_arr = np.asarray(t, dtype=float)
+    lat_arr = np.asarray(lat, dtype=float)
+    lon_arr = np.asarray(lon, dtype=float)
+    for what, arr, lim in (("lat", lat_arr, 90.0), ("lon", lon_arr, 180.0)):
+        bad = ~np.isfinite(arr) | (np.abs(arr) > lim)
+        if bad.any():
+            i = int(np.argmax(bad))
+            raise ValueError(f"{label}: {where[i]}: {what}={float(arr[i])!r} invalid")
+    z_arr = None if any(v is None for v in z) else np.asarray(z, dtype=float)
+    keep = _monotone_keep(t_arr, where, duplicates, label)
+    if name is None:
+        if doc.tracks and doc.tracks[0].name:
+            name = doc.tracks[0].name
+        else:
+            name = _stem(Path(label)) if label != "<input>" else ""
+    return Trace(
+        time_s=t_arr[keep],
+        lat_deg=lat_arr[keep],
+        lon_deg=lon_arr[keep],
+        elevation_m=None if z_arr is None else z_arr[keep],
+        name=name,
+    )
+
+
+def write_gpx(trace: Trace) -> str:
+    """GPX 1.1 text of a trace (one track, one segment; times as UTC).
+
+    Parameters
+    ----------
+    trace : Trace
+        Its ``time_s`` must be seconds since the Unix epoch [s].
+    """
+    from datetime import datetime, timezone
+
+    import gpxpy.gpx
+
+    gpx = gpxpy.gpx.GPX()
+    track = gpxpy.gpx.GPXTrack(name=trace.name or None)
+    seg = gpxpy.gpx.GPXTrackSegment()
+    z = trace.elevation_m
+    for i in range(len(trace)):
+        seg.points.append(
+            gpxpy.gpx.GPXTrackPoint(
+                latitude=float(trace.lat_deg[i]),
+                longitude=float(trace.lon_deg[i]),
+                elevation=None if z is None else float(z[i]),
+                time=datetime.fromtimestamp(float(trace.time_s[i]), tz=timezone.utc),
+            )
+        )
+    track.segments.append(seg)
+    gpx.tracks.append(track)
+    return gpx.to_xml(version="1.1")
+
+
+# --------------------------------------------------------------------------------------
+# NMEA 0183
+
+KNOT_MPS = 1852.0 / 3600.0  # [m/s per knot]
+
+
+def _nmea_checksum_ok(line: str) -> bool | None:
+    """True/False for a present checksum, None when the sentence has none."""
+    star = line.rfind("*")
+    if star < 0:
+        return None
+    body = line[1:star] if line[0] in "$!" else line[:star]
+    given = line[star + 1 : star + 3]
+    calc = functools.reduce(operator.xor, body.encode("latin-1"), 0)
+    try:
+        return int(given, 16) == calc
+    except ValueError:
+        return False
+
+
+def _tod_seconds(stamp) -> float:
+    return stamp.hour * 3600.0 + stamp.minute * 60.0 + stamp.second + stamp.microsecond * 1e-6
+
+
+def read_nmea(
+    source,
+    *,
+    checksums: str = "ignore",
+    duplicates: str = "drop",
+    name: str | None = None,
+) -> Trace:
+    """Read GGA positions and RMC dates / speeds from an NMEA 0183 log (pynmea2).
+
+    One sample per epoch (consecutive sentences sharing one UTC time of day; a second GGA
+    or RMC with the same time is a repeated epoch, see ``duplicates``). Position, fix quality
+    and altitude come from GGA; the date, speed and course over ground from RMC (its
+    position only when an epoch has no GGA, as RMC positions are often rounded). Other
+    sentence types are ignored. Epochs without a position (empty fields) are skipped.
+
+    Times: an epoch takes the date of its RMC, else of the last RMC before it, else the
+    first RMC date found; a time of day that falls back by more than 12 h from the previous
+    epoch without a new date is a **midnight rollover** (one day added). Output times are
+    seconds since the Unix epoch, UTC; a log with no RMC date at all is counted from
+    midnight of its first (unknown) day.
+
+    Parameters
+    ----------
+    source : str, os.PathLike, bytes or file-like
+        The log (plain or gzip).
+    checksums : {"ignore", "strict"}
+        ``"ignore"`` reads sentences whatever their checksum (some receivers, such as the
+        SPAN logs of the GSDC data, write wrong RMC checksums); ``"strict"`` raises on a
+        wrong checksum.
+    duplicates : {"drop", "error"}
+        Epochs whose time repeats the previous one's: dropped or an error. A time that goes
+        backwards by less than 12 h is an error.
+    name : str or None
+        Trace name; default the file name without extensions.
+
+    Returns
+    -------
+    Trace
+        ``time_s`` [s]; ``lat_deg``, ``lon_deg`` [deg]; ``elevation_m`` = GGA altitude field
+        (above mean sea level when the receiver fills the geoid separation) [m], when every
+        epoch has it; channels ``fix_quality`` (GGA quality, 0 = invalid, kept) [-], and,
+        when every epoch has an RMC with them, ``speed_mps`` (speed over ground) [m/s] and
+        ``course_deg`` (course over ground) [deg].
+
+    Raises
+    ------
+    ValueError
+        A GGA/RMC sentence that cannot be parsed or has a malformed time or coordinate (the
+        message names the line), a non-NMEA line, a bad checksum under ``"strict"``.
+    """
+    import pynmea2
+
+    if checksums not in ("ignore", "strict"):
+        raise ValueError(f"checksums must be 'ignore' or 'strict', got {checksums!r}")
+    _check_duplicates_arg(duplicates)
+    label = _source_label(source)
+    text = _read_source_text(source)
+
+    # epochs in order of appearance, one dict each (time of day, date, position, RMC fields)
+    epochs: list[dict] = []
+    last = None
+    for lineno, raw in enumerate(text.splitlines(), start=1):
+        line = raw.strip()
+        if not line:
+            continue
+        if line[0] not in "$!":
+            raise ValueError(f"{label}: line {lineno}: not an NMEA sentence: {line[:40]!r}")
+        if checksums == "strict" and _nmea_checksum_ok(line) is False:
+            raise ValueError(f"{label}: line {lineno}: wrong checksum")
+        kind = line[3:6] if len(line) >= 6 else ""
+        if kind not in ("GGA", "RMC"):
+            continue
+        body = line[: line.rfind("*")] if "*" in line else line
+        try:
+            msg = pynmea2.parse(body)
+            stamp = msg.timestamp
+        except (pynmea2.ParseError, ValueError, TypeError, AttributeError) as exc:
+            raise ValueError(
+                f"{label}: line {lineno}: cannot parse {kind} sentence ({exc})"
+            ) from None
+        if stamp is None:
+            continue  # no time: no usable epoch
+        if not hasattr(stamp, "hour"):
+            raise ValueError(f"{label}: line {lineno}: malformed time field {stamp!r}")
+        try:
+            if msg.lat and msg.lon:
+                lat, lon = float(msg.latitude), float(msg.longitude)
+                if msg.lat_dir not in ("N", "S") or msg.lon_dir not in ("E", "W"):
+                    raise ValueError("hemisphere must be N/S and E/W")
+            else:
+                lat = lon = None
+        except ValueError as exc:
+            raise ValueError(f"{label}: line {lineno}: malformed coordinate ({exc})") from None
+        tod = _tod_seconds(stamp)
+        # Sentences in a row with one time of day form an epoch; a second GGA (or RMC)
+        # with the same time starts a repeated epoch, handled by ``duplicates``.
+        if last is None or last["tod"] != tod or last["seen_" + kind]:
+            last = {
+                "tod": tod,
+                "date": None,
+                "lat": None,
+                "lon": None,
+                "alt": None,
+                "qual": None,
+                "sog": None,
+                "cog": None,
+                "line": lineno,
+                "gga": False,
+                "seen_GGA": False,
+                "seen_RMC": False,
+            }
+            epochs.append(last)
+        last["seen_" + kind] = True
+        try:
+            if kind == "GGA":
+                if lat is not None:
+                    last["lat"], last["lon"], last["gga"] = lat, lon, True
+                last["alt"] = float(msg.altitude) if msg.altitude not in (None, "") else None
+                last["qual"] = int(msg.gps_qual) if msg.gps_qual not in (None, "") else None
+            else:
+                if msg.status == "V":
+                    continue
+                if lat is not None and not last["gga"]:
+                    last["lat"], last["lon"] = lat, lon
+                last["date"] = msg.datestamp
+                last["sog"] = (
+                    float(msg.spd_over_grnd) if msg.spd_over_grnd not in (None, "") else None
+                )
+                last["cog"] = float(msg.true_course) if msg.true_course not in (None, "") else None
+        except (ValueError, TypeError) as exc:
+            raise ValueError(f"{label}: line {lineno}: malformed {kind} field ({exc})") from None
+
+    if not epochs:
+        raise ValueError(f"{label}: no GGA or RMC sentence with a time")
+
+    # Absolute times: date from RMC, midnight rollover unwrapped.
+    from datetime import datetime, timezone
+
+    first_date = next((e["date"] for e in epochs if e["date"] is not None), None)
+    if first_date is not None:
+        day0 = datetime(first_date.year, first_date.month, first_date.day, tzinfo=timezone.utc)
+        base = day0.timestamp()
+    else:
+        base = 0.0
+    day = 0  # days since base date
+    prev_tod = None
+    times = np.empty(len(epochs))
+    for i, e in enumerate(epochs):
+        if e["date"] is not None and first_date is not None:
+            day = (e["date"] - first_date).days
+        elif prev_tod is not None and e["tod"] < prev_tod - 43200.0:
+            day += 1
+        times[i] = base + day * 86400.0 + e["tod"]
+        prev_tod = e["tod"]
+
+    has_pos = np.array([e["lat"] is not None for e in epochs])
+    idx = np.flatnonzero(has_pos)
+    _require_samples(idx.size, label)
+    sel = [epochs[i] for i in idx]
+    t = times[idx]
+    lat = np.array([e["lat"] for e in sel])
+    lon = np.array([e["lon"] for e in sel])
+    alt = None if any(e["alt"] is None for e in sel) else np.array([e["alt"] for e in sel])
+    channels: dict[str, np.ndarray] = {}
+    if all(e["qual"] is not None for e in sel):
+        channels["fix_quality"] = np.array([e["qual"] for e in sel], dtype=float)
+    if all(e["sog"] is not None for e in sel):
+        channels["speed_mps"] = np.array([e["sog"] for e in sel]) * KNOT_MPS
+    if all(e["cog"] is not None for e in sel):
+        channels["course_deg"] = np.array([e["cog"] for e in sel])
+    keep = _monotone_keep(t, [f"line {e['line']}" for e in sel], duplicates, label)
+    if name is None:
+        name = _stem(Path(label)) if label != "<input>" else ""
+    return Trace(
+        time_s=t[keep],
+        lat_deg=lat[keep],
+        lon_deg=lon[keep],
+        elevation_m=None if alt is None else alt[keep],
+        channels={k: v[keep] for k, v in channels.items()},
+        name=name,
+    )
+
+
+# --------------------------------------------------------------------------------------
+# dispatch
+
+_FORMATS = ("csv", "gpx", "nmea")
+_EXTENSIONS = {".csv": "csv", ".txt": "csv", ".gpx": "gpx", ".nmea": "nmea", ".nma": "nmea"}
+
+
+def _sniff_format(data: bytes) -> str:
+    head = data.lstrip()[:200]
+    if head.startswith(b"<"):
+        return "gpx"
+    if head.startswith((b"$", b"!")):
+        return "nmea"
+    return "csv"
+
+
+def read_trace(source, format: str | None = None, **kwargs) -> Trace:
+    """Read a trace in any supported format.
+
+    Parameters
+    ----------
+    source : str, os.PathLike, bytes or file-like
+        The trace; gzip-compressed input is recognised by content.
+    format : {"csv", "gpx", "nmea"} or None
+        ``None``: from the file extension (``.csv``, ``.txt``, ``.gpx``, ``.nmea``, each
+        optionally followed by ``.gz``), else from the content (``<`` starts GPX, ``$``
+        starts NMEA, anything else is CSV).
+    **kwargs
+        Passed to :func:`read_csv_trace`, :func:`read_gpx` or :func:`read_nmea`
+        (``columns=`` for CSV, ``duplicates=``, ``name=``, ``checksums=`` for NMEA).
+
+    Returns
+    -------
+    Trace
+    """
+    label = _source_label(source)
+    if format is not None:
+        fmt = str(format).lower().lstrip(".")
+        if fmt not in _FORMATS:
+            raise ValueError(f"format must be one of {_FORMATS} or None, got {format!r}")
+    else:
+        fmt = None
+        if label != "<input>":
+            suffixes = [s.lower() for s in Path(label).suffixes]
+            if suffixes and suffixes[-1] == ".gz":
+                suffixes = suffixes[:-1]
+            if suffixes:
+                fmt = _EXTENSIONS.get(suffixes[-1])
+    data = _read_source_bytes(source)
+    if fmt is None:
+        fmt = _sniff_format(data)
+    reader = {"csv": read_csv_trace, "gpx": read_gpx, "nmea": read_nmea}[fmt]
+    if isinstance(source, (str, os.PathLike)):
+        return reader(source, **kwargs)
+    if "name" not in kwargs and label != "<input>" and fmt != "gpx":
+        kwargs["name"] = _stem(Path(label))
+    return reader(data, **kwargs)
