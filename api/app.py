@@ -333,6 +333,10 @@ class _Service:
             )
 
 
+def _id_path():
+    return Path(..., pattern=s.ID_PATTERN, description="Stored document id")
+
+
 def _service(request: Request) -> _Service:
     return request.app.state.service
 
@@ -418,7 +422,18 @@ def _vehicle_model(vehicle: Vehicle, terrain: str | None, loc):
                 }
             ]
         )
-    return VehicleModel.from_planner_vehicle(vehicle.model_dump(), terrain=terrain)
+    keys = (
+        "Km",
+        "Kv",
+        "Kt",
+        "mass_kg",
+        "drivetrain_efficiency",
+        "regen_efficiency",
+        "auxiliary_power_w",
+        "cruise_speed_mps",
+    )
+    data = {k: v for k, v in vehicle.model_dump().items() if k in keys and v is not None}
+    return VehicleModel.from_dict(data, terrain=terrain)
 
 
 def _finite(x) -> float | None:
@@ -545,8 +560,6 @@ def create_app(
     app.add_middleware(_BodyLimit, max_bytes=max_body_bytes)
     _install_error_handlers(app)
 
-    id_path = Path(..., pattern=s.ID_PATTERN, description="Stored document id")
-
     # -- health ------------------------------------------------------------------------------
     @app.get("/healthz", response_model=s.Health, tags=["service"])
     def healthz() -> dict:
@@ -607,7 +620,7 @@ def create_app(
         dependencies=[Depends(_writer)],
         summary="Store a network",
     )
-    def put_network(spec: NetworkSpec, network_id: str = id_path):
+    def put_network(spec: NetworkSpec, network_id: str = _id_path()):
         """Validate, store and index a network (200 replaced, 201 created)."""
         from planner.network import load_network
 
@@ -632,7 +645,7 @@ def create_app(
         responses=_READ_ERRORS,
         tags=["networks"],
     )
-    def get_network(network_id: str = id_path):
+    def get_network(network_id: str = _id_path()):
         doc = store.get(NETWORK, network_id)
         if doc is None:
             raise _not_found("network", network_id, ("path", "network_id"))
@@ -647,7 +660,7 @@ def create_app(
         tags=["networks"],
         dependencies=[Depends(_writer)],
     )
-    def delete_network(network_id: str = id_path):
+    def delete_network(network_id: str = _id_path()):
         """Delete a network and its observations."""
         n = store.delete_many([(NETWORK, network_id), (OBSERVATIONS, network_id)])
         service.networks.drop(network_id)
@@ -678,7 +691,7 @@ def create_app(
         dependencies=[Depends(_writer)],
         summary="Record GNSS traversals of a stored network",
     )
-    def post_observations(req: s.ObservationRequest, network_id: str = id_path):
+    def post_observations(req: s.ObservationRequest, network_id: str = _id_path()):
         """Traces of traversals -> per-edge consumption updates (the planner's observation
         rule); later route queries on this network use them."""
         from planner.observations import ObservationStore, observations_from_trace
@@ -726,7 +739,7 @@ def create_app(
         responses=_READ_ERRORS,
         tags=["networks"],
     )
-    def get_observations(network_id: str = id_path):
+    def get_observations(network_id: str = _id_path()):
         if store.revision(NETWORK, network_id) is None:
             raise _not_found("network", network_id, ("path", "network_id"))
         doc = store.get(OBSERVATIONS, network_id)
@@ -747,7 +760,7 @@ def create_app(
         tags=["vehicles"],
         dependencies=[Depends(_writer)],
     )
-    def put_vehicle(vehicle: Vehicle, vehicle_id: str = id_path):
+    def put_vehicle(vehicle: Vehicle, vehicle_id: str = _id_path()):
         """Store a vehicle (200 replaced, 201 created)."""
         doc = store.put(VEHICLE, vehicle_id, vehicle.model_dump_json(exclude_none=True), summary={})
         created = doc.version == 1
@@ -759,7 +772,7 @@ def create_app(
         responses=_READ_ERRORS,
         tags=["vehicles"],
     )
-    def get_vehicle(vehicle_id: str = id_path):
+    def get_vehicle(vehicle_id: str = _id_path()):
         doc = store.get(VEHICLE, vehicle_id)
         if doc is None:
             raise _not_found("vehicle", vehicle_id, ("path", "vehicle_id"))
@@ -772,7 +785,7 @@ def create_app(
         tags=["vehicles"],
         dependencies=[Depends(_writer)],
     )
-    def delete_vehicle(vehicle_id: str = id_path):
+    def delete_vehicle(vehicle_id: str = _id_path()):
         if not store.delete(VEHICLE, vehicle_id):
             raise _not_found("vehicle", vehicle_id, ("path", "vehicle_id"))
         return {"id": vehicle_id, "deleted": True}
