@@ -88,8 +88,7 @@ ACCELERATION_MPS2 = 0.5
 STANDSTILL_S = 2.0
 REFERENCE_SPEED_NOISE_MPS = 0.01  # white noise of the 200 Hz reference speed
 REFERENCE_SCALE_STD = 0.005  # per-trial odometry scale error (relative)
-SPEED_FLUCTUATION_MPS = 0.01  # std of the within-trial speed wander (Ornstein-Uhlenbeck)
-SPEED_FLUCTUATION_TAU_S = 2.0
+SPEED_FLUCTUATION_MPS = 0.01  # std of the smooth within-trial speed wander
 POWER_RIPPLE_W = 3.0  # std of the 1 Hz power fluctuation (terrain roughness)
 VOLTAGE_NOISE_V = 0.05
 CURRENT_NOISE_A = 0.05
@@ -266,7 +265,7 @@ def _rng(seed, rng):
     return np.random.default_rng(seed)
 
 
-def _speed_profile(t, v_cruise, t_cruise, rng, dt):
+def _speed_profile(t, v_cruise, t_cruise, rng):
     """True speed: standstill, ramp up, cruise with a small wander, ramp down, standstill."""
     t_acc = v_cruise / ACCELERATION_MPS2
     t1 = STANDSTILL_S
@@ -274,8 +273,12 @@ def _speed_profile(t, v_cruise, t_cruise, rng, dt):
     t3 = t2 + t_cruise
     t4 = t3 + t_acc
     v = np.interp(t, [0.0, t1, t2, t3, t4, t4 + STANDSTILL_S], [0, 0, v_cruise, v_cruise, 0, 0])
-    # Ornstein-Uhlenbeck wander of the speed controller during the cruise
-    wander = gauss_markov(t.size, dt, SPEED_FLUCTUATION_MPS, SPEED_FLUCTUATION_TAU_S, rng)
+    # smooth wander of the speed controller during the cruise: a sum of 4 sinusoids of
+    # random period (5-30 s) and phase, total std SPEED_FLUCTUATION_MPS
+    periods = rng.uniform(5.0, 30.0, 4)
+    phases = rng.uniform(0.0, 2.0 * np.pi, 4)
+    amp = SPEED_FLUCTUATION_MPS * np.sqrt(2.0 / 4.0)
+    wander = amp * np.sin(2.0 * np.pi * t[:, None] / periods + phases).sum(axis=1)
     envelope = np.clip(v / v_cruise, 0.0, 1.0)
     return np.maximum(v + wander * envelope, 0.0), t4 + STANDSTILL_S
 
@@ -347,7 +350,7 @@ def simulate_trial(
     dt_ref = 1.0 / ref_rate_hz
     t_end_guess = 2 * STANDSTILL_S + 2 * v_cruise / ACCELERATION_MPS2 + t_cruise
     t_ref = np.arange(0.0, t_end_guess, dt_ref)
-    v_true, _ = _speed_profile(t_ref, v_cruise, t_cruise, g, dt_ref)
+    v_true, _ = _speed_profile(t_ref, v_cruise, t_cruise, g)
     s_true = np.concatenate([[0.0], np.cumsum(0.5 * (v_true[1:] + v_true[:-1]) * dt_ref)])
     heading = float(g.uniform(0.0, 2.0 * np.pi))
     u = np.array([np.cos(heading), np.sin(heading)])
