@@ -191,6 +191,7 @@ def identify_parameters(
     power_std_w=None,
     absolute_sigma: bool = False,
     confidence: float = 0.95,
+    max_nfev: int = 2000,
 ) -> IdentificationResult:
     """Fit shared ``Km``, ``Kv`` and a ``Kt`` per terrain to per-trial means (Eq. 3.2).
 
@@ -213,6 +214,8 @@ def identify_parameters(
         Take ``power_std_w`` as absolute (covariance not rescaled by the residual variance).
     confidence : float
         Coverage of the confidence intervals, in (0, 1) [-].
+    max_nfev : int
+        Largest number of residual evaluations per start of the optimiser [-].
 
     Returns
     -------
@@ -264,6 +267,8 @@ def identify_parameters(
             raise ValueError(f"power_std_w has {w.shape[0]} values but there are {n} trials")
         if np.any(w <= 0):
             raise ValueError("power_std_w must be positive")
+    if isinstance(max_nfev, bool) or not isinstance(max_nfev, (int, np.integer)) or max_nfev < 1:
+        raise ValueError(f"max_nfev must be a positive integer, got {max_nfev!r}")
     if not 0 < confidence < 1:
         raise ValueError(f"confidence must be in (0, 1), got {confidence!r}")
 
@@ -292,7 +297,7 @@ def identify_parameters(
                 xtol=1e-15,
                 ftol=1e-15,
                 gtol=1e-15,
-                max_nfev=2000,
+                max_nfev=int(max_nfev),
             )
         except (ValueError, np.linalg.LinAlgError) as exc:
             messages.append(str(exc))

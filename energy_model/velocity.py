@@ -206,9 +206,9 @@ def weights_qp(Q: int, *, tolerance: float = 1e-12) -> np.ndarray:
     RuntimeError
         If the solver does not report an optimal solution.
     """
+    Q = _check_queue(Q)
     import cvxpy as cp
 
-    Q = _check_queue(Q)
     D = difference_matrix(Q)
     alpha = cp.Variable(Q)
     scale = float(Q) ** 1.5
@@ -308,6 +308,18 @@ def _queue_args(sigma_x, dt, target_velocity_variance):
     return sx, dt, target
 
 
+_TIE_RTOL = 1e-12
+
+
+def _meets_target(sx: float, dt: float, target: float, phi_t_phi: float) -> bool:
+    """``sx^2 * Phi^T Phi / dt^2 <= target``, ties within a relative ``1e-12`` counted as met.
+
+    The tolerance makes the decision independent of how ``Phi^T Phi`` was rounded (closed form
+    or dot product) when the variance equals the target.
+    """
+    return sx * sx * phi_t_phi / (dt * dt) <= target * (1.0 + _TIE_RTOL)
+
+
 def queue_size(sigma_x, dt, target_velocity_variance=1.0) -> int:
     """Smallest queue size whose velocity variance meets a target (Algorithm 1, closed form).
 
@@ -315,6 +327,7 @@ def queue_size(sigma_x, dt, target_velocity_variance=1.0) -> int:
     ``Phi^T Phi = 12/(Q(Q+1)(Q+2))`` (Eq. 3.38) the answer is the smallest ``Q >= 1`` with
     ``Q(Q+1)(Q+2) >= 12 * sigma_x^2 / (dt^2 * target)``, found from the real cube root and
     corrected by at most a few integer steps. :func:`queue_size_loop` is the literal loop.
+    A variance within a relative 1e-12 of the target counts as meeting it (in both).
 
     Parameters
     ----------
@@ -344,9 +357,9 @@ def queue_size(sigma_x, dt, target_velocity_variance=1.0) -> int:
             f"sigma_x={sigma_x!r} with dt={dt!r} needs an unreasonably long queue (> 1e15)"
         )
     Q = max(1, int(math.floor(math.cbrt(need))) - 1)
-    while weights_variance_factor(Q) > bound:
+    while not _meets_target(sx, dt, target, weights_variance_factor(Q)):
         Q += 1
-    while Q > 1 and weights_variance_factor(Q - 1) <= bound:
+    while Q > 1 and _meets_target(sx, dt, target, weights_variance_factor(Q - 1)):
         Q -= 1
     return Q
 
@@ -378,7 +391,7 @@ def queue_size_loop(sigma_x, dt, target_velocity_variance=1.0, *, max_queue=10**
     Q = 1
     while True:
         phi = optimal_weights(Q)
-        if sx * sx * float(phi @ phi) / (dt * dt) <= target:
+        if _meets_target(sx, dt, target, float(phi @ phi)):
             return Q
         Q += 1
         if Q > max_queue:
