@@ -36,11 +36,15 @@ class UnknownNode(PlannerError, KeyError):
 class UnknownTerrain(PlannerError, KeyError):
     """An edge's terrain has no ``Kt`` entry in the vehicle."""
 
-    def __init__(self, terrain, *, field: str | None = None, known=()):
+    def __init__(self, terrain, *, field: str | None = None, known=(), edge=None):
         self.terrain = terrain
+        self.edge = edge
         known_txt = ", ".join(sorted(map(str, known)))
+        where = ""
+        if edge is not None:
+            where = f"{field + ': ' if field else ''}edge {edge[0]!r} -> {edge[1]!r}: "
         super().__init__(
-            f"terrain {terrain!r} has no Kt in the vehicle (vehicle.Kt has: {known_txt})",
+            f"{where}terrain {terrain!r} has no Kt in the vehicle (vehicle.Kt has: {known_txt})",
             field=field,
         )
 

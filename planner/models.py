@@ -70,11 +70,11 @@ class ChargerSpec(_Strict):
         pows = [p[1] for p in self.curve]
         if any(not (0.0 <= s <= 1.0) for s in socs):
             raise ValueError("curve soc values must lie in [0, 1]")
-        if any(b <= a for a, b in zip(socs, socs[1:])):
+        if any(b <= a for a, b in zip(socs, socs[1:], strict=False)):
             raise ValueError("curve soc values must be strictly increasing")
         if any(p <= 0 for p in pows):
             raise ValueError("curve power_w values must be positive")
-        if any(b > a for a, b in zip(pows, pows[1:])):
+        if any(b > a for a, b in zip(pows, pows[1:], strict=False)):
             raise ValueError("curve power_w must be non-increasing in soc")
         return self
 
@@ -113,8 +113,12 @@ class Vehicle(_Strict):
     )
     mass_kg: float = Field(gt=0, allow_inf_nan=False, description="Unladen mass [kg]")
     drivetrain_efficiency: float = Field(gt=0, le=1, description="Drivetrain efficiency [-]")
-    regen_efficiency: float = Field(0.0, ge=0, le=1, description="Share of negative power recovered [-]")
-    auxiliary_power_w: float = Field(0.0, ge=0, allow_inf_nan=False, description="Auxiliary load [W]")
+    regen_efficiency: float = Field(
+        0.0, ge=0, le=1, description="Share of negative power recovered [-]"
+    )
+    auxiliary_power_w: float = Field(
+        0.0, ge=0, allow_inf_nan=False, description="Auxiliary load [W]"
+    )
     cruise_speed_mps: float | None = Field(
         None, gt=0, allow_inf_nan=False, description="Speed on edges without speed_mps [m/s]"
     )
@@ -153,3 +157,9 @@ class Answer(BaseModel):
     total_time_s: float | None = None
     soc_final: float | None = None
     reason: str | None = None
+    unreachable: bool | None = Field(
+        None, description="When infeasible: True if no path exists at all, False if energy is short"
+    )
+    extra_start_energy_wh: float | None = Field(
+        None, description="When short of energy: least extra start energy that would do [Wh]"
+    )

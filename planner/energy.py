@@ -1,0 +1,268 @@
+"""Per-edge energy and time from the calibrated tractive model, and charging time.
+
+Edge energy (the planner's semantics): with ``sin(theta) = dz / length_m`` from the node
+elevations, ``m = mass_kg + payload_kg``,
+
+    Kt_edge = Kt[terrain] * (m / mass_kg) * cos(theta) + m * g * sin(theta) / drivetrain_efficiency
+    P = Km*(Kv*v^2 + Kt_edge)^2 + (Kv*v^2 + Kt_edge)*v                        (Eq. 3.2)
+    P_battery = P                  if P >= 0
+              = regen_efficiency*P if P < 0
+    energy_wh = (P_battery + auxiliary_power_w) * (length_m / v) / 3600
+
+with ``v`` the edge's ``speed_mps`` or else the vehicle's ``cruise_speed_mps``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+
+from energy_model.tractive import GRAVITY_MPS2, tractive_power
+
+from .errors import NetworkFormatError, UnknownTerrain
+from .models import Vehicle
+
+__all__ = [
+    "edge_energy_wh",
+    "edge_time_s",
+    "edge_speed_mps",
+    "charge_time_s",
+    "as_vehicle",
+    "ChargeCurve",
+]
+
+
+def as_vehicle(vehicle) -> Vehicle:
+    """A :class:`~planner.models.Vehicle` from a model or a dict (errors name the field)."""
+    if isinstance(vehicle, Vehicle):
+        return vehicle
+    from pydantic import ValidationError
+
+    try:
+        return Vehicle.model_validate(vehicle)
+    except ValidationError as err:
+        first = err.errors()[0]
+        loc = ".".join(str(p) for p in first.get("loc", ()))
+        field = "vehicle" + ("." + loc if loc else "")
+        raise NetworkFormatError(f"{field}: {first.get('msg', 'invalid')}", field=field) from None
+
+
+def _vehicle_key(vehicle: Vehicle) -> str:
+    return json.dumps(vehicle.model_dump(exclude={"name", "battery"}), sort_keys=True)
+
+
+def edge_speed_mps(network, vehicle) -> np.ndarray:
+    """Speed on each edge [m/s]: the edge's ``speed_mps``, else ``vehicle.cruise_speed_mps``.
+
+    Raises
+    ------
+    NetworkFormatError
+        An edge has no speed and the vehicle no cruise speed (names the edge).
+    """
+    vehicle = as_vehicle(vehicle)
+    v = network.speed_mps.copy()
+    missing = np.isnan(v)
+    if missing.any():
+        if vehicle.cruise_speed_mps is None:
+            i = int(np.flatnonzero(missing)[0])
+            s, t = network.edge_keys[i]
+            raise NetworkFormatError(
+                f"edges[{i}].speed_mps: edge {s!r} -> {t!r} has no speed_mps and "
+                "vehicle.cruise_speed_mps is not given",
+                field="vehicle.cruise_speed_mps",
+            )
+        v[missing] = vehicle.cruise_speed_mps
+    return v
+
+
+def edge_time_s(network, vehicle) -> np.ndarray:
+    """Travel time of each edge, ``length_m / v`` [s], in ``network.edge_keys`` order."""
+    vehicle = as_vehicle(vehicle)
+    key = ("time", vehicle.cruise_speed_mps)
+    cache = network.cache()
+    if key not in cache:
+        t = network.length_m / edge_speed_mps(network, vehicle)
+        t.setflags(write=False)
+        cache[key] = t
+    return cache[key]
+
+
+def edge_energy_wh(network, vehicle, payload_kg: float = 0.0) -> np.ndarray:
+    """Battery energy drawn on each edge [Wh] (negative where regeneration exceeds auxiliaries).
+
+    Parameters
+    ----------
+    network : Network
+        The loaded network.
+    vehicle : Vehicle or dict
+        Calibrated vehicle (``Km`` [W/N^2], ``Kv`` [N s^2/m^2], ``Kt`` per terrain [N],
+        ``mass_kg``, efficiencies, ``auxiliary_power_w`` [W], ``cruise_speed_mps``).
+    payload_kg : float
+        Payload carried [kg].
+
+    Returns
+    -------
+    numpy.ndarray
+        Energy per edge [Wh] in ``network.edge_keys`` order (read-only, cached on the network
+        per vehicle and payload).
+
+    Raises
+    ------
+    UnknownTerrain
+        An edge's terrain has no ``Kt`` in the vehicle (names the edge and the terrain).
+    """
+    vehicle = as_vehicle(vehicle)
+    payload_kg = float(payload_kg)
+    if not (math.isfinite(payload_kg) and payload_kg >= 0):
+        raise NetworkFormatError(
+            f"payload_kg: must be non-negative and finite, got {payload_kg!r}", field="payload_kg"
+        )
+    key = ("energy", _vehicle_key(vehicle), payload_kg)
+    cache = network.cache()
+    if key in cache:
+        return cache[key]
+    kt_by_code = np.empty(len(network.terrain_names))
+    for code, name in enumerate(network.terrain_names):
+        if name not in vehicle.Kt:
+            i = int(np.flatnonzero(network.terrain_code == code)[0])
+            s, t = network.edge_keys[i]
+            raise UnknownTerrain(
+                name, field=f"edges[{i}].terrain", known=vehicle.Kt.keys(), edge=(s, t)
+            )
+        kt_by_code[code] = vehicle.Kt[name]
+    v = edge_speed_mps(network, vehicle)
+    sin = np.clip(network.dz_m / network.length_m, -1.0, 1.0)
+    cos = np.sqrt(1.0 - sin * sin)
+    m = vehicle.mass_kg + payload_kg
+    kt = (
+        kt_by_code[network.terrain_code] * (m / vehicle.mass_kg) * cos
+        + m * GRAVITY_MPS2 * sin / vehicle.drivetrain_efficiency
+    )
+    p = tractive_power(v, vehicle.Km, vehicle.Kv, kt)
+    p_batt = np.where(p < 0, vehicle.regen_efficiency * p, p) + vehicle.auxiliary_power_w
+    e = p_batt * (network.length_m / v) / 3600.0
+    e.setflags(write=False)
+    cache[key] = e
+    return e
+
+
+class ChargeCurve:
+    """Charging time of one charger as a function of state of charge.
+
+    Power at SoC ``q`` (fraction) is ``min(power_w, curve(q))`` with the curve piecewise linear
+    in ``q`` and extended constant outside its SoC range; constant ``power_w`` without a curve.
+    ``phi(s_wh)`` is the cumulative time ``int_0^s dE / P`` [s] with ``E`` in Wh, exact for the
+    piecewise-linear power (``ln`` on segments with a slope).
+
+    Parameters
+    ----------
+    power_w : float
+        Rated power [W].
+    curve : sequence of (soc, power_w) or None
+        Power curve, power non-increasing in soc.
+    capacity_wh : float
+        Battery capacity [Wh], to turn soc fractions into Wh.
+    """
+
+    def __init__(self, power_w: float, curve, capacity_wh: float):
+        self.power_w = float(power_w)
+        self.capacity_wh = float(capacity_wh)
+        if curve is None:
+            self.constant = True
+            self.s = np.array([0.0])
+            self.p = np.array([self.power_w])
+        else:
+            self.constant = False
+            pts = sorted((float(a) * self.capacity_wh, float(b)) for a, b in curve)
+            cap = self.power_w
+            # min(power_w, curve): insert the crossing points, then clip
+            ss, pp = [pts[0][0]], [min(pts[0][1], cap)]
+            for (s0, p0), (s1, p1) in zip(pts, pts[1:], strict=False):
+                if (p0 - cap) * (p1 - cap) < 0:
+                    sc = s0 + (cap - p0) * (s1 - s0) / (p1 - p0)
+                    ss.append(sc)
+                    pp.append(cap)
+                ss.append(s1)
+                pp.append(min(p1, cap))
+            self.s = np.array(ss)
+            self.p = np.array(pp)
+            # cumulative phi at breakpoints, phi(s[0]) = s[0]*3600/p[0]
+            phi = [self.s[0] * 3600.0 / self.p[0]]
+            for k in range(1, len(self.s)):
+                phi.append(phi[-1] + self._seg(k - 1, self.s[k - 1], self.s[k]))
+            self.phi_k = np.array(phi)
+        self.p_max = float(self.p.max()) if not self.constant else self.power_w
+        self.p_min = float(self.p.min()) if not self.constant else self.power_w
+
+    def _seg(self, k, a, b):
+        s0, s1, p0, p1 = self.s[k], self.s[k + 1], self.p[k], self.p[k + 1]
+        slope = (p1 - p0) / (s1 - s0)
+        pa = p0 + slope * (a - s0)
+        if abs(slope) * (b - a) < 1e-12 * pa:
+            return (b - a) * 3600.0 / pa
+        pb = p0 + slope * (b - s0)
+        return 3600.0 * math.log(pb / pa) / slope
+
+    def power(self, s_wh: float) -> float:
+        """Charging power at SoC ``s_wh`` [W]."""
+        if self.constant:
+            return self.power_w
+        return float(np.interp(s_wh, self.s, self.p))
+
+    def phi(self, s_wh: float) -> float:
+        """Cumulative charging time to SoC ``s_wh`` from empty [s]."""
+        if self.constant:
+            return s_wh * 3600.0 / self.power_w
+        s = self.s
+        if s_wh <= s[0]:
+            return s_wh * 3600.0 / self.p[0]
+        if s_wh >= s[-1]:
+            return self.phi_k[-1] + (s_wh - s[-1]) * 3600.0 / self.p[-1]
+        k = int(np.searchsorted(s, s_wh, side="right") - 1)
+        return self.phi_k[k] + self._seg(k, s[k], s_wh)
+
+    def time(self, s_from_wh: float, s_to_wh: float) -> float:
+        """Time to charge from ``s_from_wh`` to ``s_to_wh`` [s] (0 if ``s_to <= s_from``)."""
+        if s_to_wh <= s_from_wh:
+            return 0.0
+        if self.constant:
+            return (s_to_wh - s_from_wh) * 3600.0 / self.power_w
+        return self.phi(s_to_wh) - self.phi(s_from_wh)
+
+
+def charge_time_s(power_w, curve, capacity_wh, soc_from, soc_to) -> float:
+    """Charging time from ``soc_from`` to ``soc_to`` [s].
+
+    Constant charger: ``energy_wh * 3600 / power_w`` with ``energy_wh = (soc_to - soc_from) *
+    capacity_wh``. With a curve (power non-increasing in SoC, piecewise linear): the exact
+    integral ``3600 * int dE / P(soc)``, on a linear segment ``P = a + b*E``:
+    ``3600 * ln(P(E2)/P(E1)) / b``.
+
+    Parameters
+    ----------
+    power_w : float
+        Rated power [W].
+    curve : sequence of (soc, power_w) or None
+        Power curve (soc as fraction 0-1).
+    capacity_wh : float
+        Battery capacity [Wh].
+    soc_from, soc_to : float
+        State of charge before and after [-].
+
+    Returns
+    -------
+    float
+        Charging time [s].
+    """
+    for name, value in (("power_w", power_w), ("capacity_wh", capacity_wh)):
+        if not (math.isfinite(float(value)) and float(value) > 0):
+            raise ValueError(f"{name} must be positive and finite, got {value!r}")
+    for name, value in (("soc_from", soc_from), ("soc_to", soc_to)):
+        if not (math.isfinite(float(value)) and 0.0 <= float(value) <= 1.0):
+            raise ValueError(f"{name} must lie in [0, 1], got {value!r}")
+    if soc_to < soc_from:
+        raise ValueError(f"soc_to ({soc_to}) must not be below soc_from ({soc_from})")
+    cc = ChargeCurve(power_w, curve, capacity_wh)
+    return cc.time(soc_from * capacity_wh, soc_to * capacity_wh)

@@ -1,0 +1,761 @@
+"""Optimal battery-feasible routes with charging stops.
+
+Semantics (the planner issue): SoC ``s`` in Wh, start ``soc_initial*C``; along an edge
+``s' = min(s - energy_wh, soc_max*C)``; ``s >= soc_min*C`` at every node, the origin and the
+arrival included; at a charger node any amount may be added up to ``soc_max*C``; a route is a
+walk. ``time`` minimises drive plus charging time; ``energy`` minimises the energy drawn,
+``s_start - s_end + charged``, ties broken by time.
+
+Algorithm
+---------
+A best-first label-setting search over walks. A label at a node holds the time, the energy
+drawn, the SoC and, for the last charger passed, a *deferred* charge: the departure SoC planned
+there and the slack, the most that could still be added there without meeting the regeneration
+cap on the way since. When an edge would take the SoC below the reserve, the missing amount is
+charged retroactively at that charger (exactly, at its power or along its curve), so "charge just
+enough" is decided by the road ahead, not guessed. At a charger node the label branches:
+
+* constant powers, the new charger slower than the deferred one: keep deferring to the faster
+  one (skip the new one), or fill the faster one up to its slack and defer to the new one (an
+  exchange argument shows the optimum charges the slower of two consecutive stops only once the
+  faster one is full);
+* the new charger at least as fast: commit the old deferred charge as it is and defer to the new
+  one (charge moved later to a faster charger never costs time);
+* a curved charger on either side: all of the above plus fills of the deferred charger at
+  ``CURVE_SPLITS`` evenly spaced fractions of its slack and at its curve breakpoints.
+
+Labels are pruned by a dominance test that is valid for every continuation (a dominating label
+can follow the dominated one's continuation, charging to the same departure SoCs, at no more time
+and -- for the energy objective -- no more drawn energy, counting the cap losses its higher SoC
+may cost). Keys are lower bounds: reverse Dijkstra on time, reverse Bellman-Ford on energy
+(valid with regeneration, i.e. negative edges), and the charge any label still lacks at the
+fastest charger. The search stops when no open label can beat the best complete route; a label
+whose SoC already suffices for the best no-charge completion is completed at once.
+
+Exactness
+---------
+SoC is never discretised: every number is exact floating-point arithmetic on the chosen walk,
+re-simulated from the start after the search. With constant-power chargers the answer is the
+exact optimum. With curved chargers, the split of charge between two consecutive stops at which
+the curves are both used takes one of ``CURVE_SPLITS`` values; the time is within
+``n_switch * (soc_max - soc_min) * C / CURVE_SPLITS * (3600/P_low - 3600/P_high)`` of the optimum
+(``n_switch`` the optimum's number of such stop pairs, ``P_low``/``P_high`` the lowest/highest
+charging powers), and exact when the optimum uses one curved stop or fills the earlier stop. The
+energy objective is exact with any chargers (charging draws no energy; only the tie-break on
+time is affected as above).
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+
+import numpy as np
+from pydantic import ValidationError
+
+from . import _kernels as K
+from .energy import ChargeCurve, edge_energy_wh, edge_time_s
+from .errors import NetworkFormatError, PlannerError
+from .models import Answer, Battery, ChargingStop, Query
+from .network import Network, load_network
+
+__all__ = ["plan", "CURVE_SPLITS", "simulate_walk"]
+
+CURVE_SPLITS = 16
+_INF = math.inf
+
+
+def _parse_query(query, network) -> Query:
+    if isinstance(query, Query):
+        q = query
+    else:
+        if not isinstance(query, dict):
+            raise NetworkFormatError(
+                f"query: expected an object, got {type(query).__name__}", field="query"
+            )
+        data = query
+        if network is not None and data.get("network") is not None:
+            data = {k: v for k, v in data.items() if k != "network"}
+        try:
+            q = Query.model_validate(data)
+        except ValidationError as err:
+            first = err.errors()[0]
+            loc = first.get("loc", ())
+            field = ""
+            for p in loc:
+                field += f"[{p}]" if isinstance(p, int) else ("." if field else "") + str(p)
+            n = len(err.errors())
+            more = f" (and {n - 1} more)" if n > 1 else ""
+            raise NetworkFormatError(
+                f"{field or 'query'}: {first.get('msg')}{more}", field=field or None
+            ) from None
+    return q
+
+
+def _charger_table(net: Network, capacity_wh: float) -> list:
+    key = ("chargers", capacity_wh)
+    cache = net.cache()
+    if key not in cache:
+        table = [None] * net.n_nodes
+        for c in net.chargers.values():
+            table[net.node_index[c.node]] = ChargeCurve(c.power_w, c.curve, capacity_wh)
+        cache[key] = table
+    return cache[key]
+
+
+def _reverse_time(net: Network, tau: np.ndarray, d: int):
+    key = ("rev_time", id(tau), d)
+    cache = net.cache()
+    hit = cache.get(key)
+    if hit is None:
+        hit = K.reverse_dijkstra(net.in_indptr, net.in_edges, net.edge_source, tau, d, net.n_nodes)
+        if len(cache) > 4096:
+            for k in [k for k in cache if isinstance(k, tuple) and k[0] == "rev_time"]:
+                del cache[k]
+        cache[key] = hit
+    return hit
+
+
+def simulate_walk(net: Network, energy_wh, time_s, chargers, battery: Battery, edges, stops):
+    """Re-simulate a walk exactly.
+
+    Parameters
+    ----------
+    net : Network
+    energy_wh, time_s : numpy.ndarray
+        Per-edge energy [Wh] and time [s].
+    chargers : list
+        Per-node :class:`~planner.energy.ChargeCurve` or None.
+    battery : Battery
+    edges : sequence of int
+        Edge indices of the walk.
+    stops : dict of int -> float
+        Walk position (0 = origin) -> departure SoC [Wh].
+
+    Returns
+    -------
+    dict
+        ``feasible``, ``min_margin_wh`` (least ``s - soc_min*C`` over the nodes), ``soc_wh``
+        per node, ``stops`` (position, node, arrival, departure, duration), ``drive_time_s``,
+        ``charge_time_s``, ``charged_wh``, ``energy_wh``, ``s_end``.
+    """
+    C = battery.capacity_wh
+    cap = battery.soc_max * C
+    smin = battery.soc_min * C
+    s = battery.soc_initial * C
+    socs = [s]
+    margin = s - smin
+    drive = 0.0
+    charge_t = 0.0
+    charged = 0.0
+    out_stops = []
+    nodes = [int(net.edge_source[edges[0]])] if len(edges) else []
+    for i, k in enumerate(edges):
+        node = int(net.edge_source[k])
+        if i in stops:
+            y = min(stops[i], cap)
+            if y > s:
+                cc = chargers[node]
+                if cc is None:
+                    raise PlannerError(f"internal: charging at non-charger node {node}")
+                dt = cc.time(s, y)
+                out_stops.append((i, node, s, y, dt))
+                charge_t += dt
+                charged += y - s
+                s = y
+        s = min(s - float(energy_wh[k]), cap)
+        drive += float(time_s[k])
+        socs.append(s)
+        margin = min(margin, s - smin)
+        nodes.append(int(net.edge_target[k]))
+    return {
+        "feasible": margin >= 0.0,
+        "min_margin_wh": margin,
+        "soc_wh": socs,
+        "nodes": nodes,
+        "stops": out_stops,
+        "drive_time_s": drive,
+        "charge_time_s": charge_t,
+        "charged_wh": charged,
+        "energy_wh": battery.soc_initial * C - s + charged,
+        "s_end": s,
+    }
+
+
+class _Search:
+    """One query's label search (see the module docstring)."""
+
+    def __init__(self, net, e, tau, chargers, battery, o, d, objective):
+        self.net, self.e, self.tau, self.ch = net, e, tau, chargers
+        self.o, self.d = o, d
+        self.energy_obj = objective == "energy"
+        C = battery.capacity_wh
+        self.C = C
+        self.cap = battery.soc_max * C
+        self.smin = battery.soc_min * C
+        self.s0 = battery.soc_initial * C
+        self.eps = 1e-9 * C
+        self.tolE = 1e-9 * C
+        pmax = 0.0
+        for cc in chargers:
+            if cc is not None:
+                pmax = max(pmax, cc.p_max)
+        self.rate_min = 3600.0 / pmax if pmax > 0 else _INF  # [s/Wh]
+
+    # -------------------------------------------------------------- bounds
+    def prepare(self):
+        net = self.net
+        self.hT, self.nextT, _ = _reverse_time(net, self.tau, self.d)
+        self.hE = None
+        self.neg_cycle = False
+        return self.hT[self.o] < _INF
+
+    def prepare_energy(self):
+        net = self.net
+        n = net.n_nodes
+        d1, d2, nxt, ok = K.reverse_lex_spfa(
+            net.in_indptr,
+            net.in_edges,
+            net.edge_source,
+            net.edge_target,
+            self.e,
+            self.tau,
+            self.d,
+            n,
+            self.tolE,
+        )
+        if ok:
+            self.hE = d1
+            self.hE_t = d2
+            self.nextE = nxt
+            self.reqE, self.topE, self.totE = K.tree_requirements(
+                nxt, net.edge_target, self.e, self.d, self.smin, self.cap, n
+            )
+        else:
+            self.neg_cycle = True
+            # future drawn energy >= s - cap >= soc_min*C - cap
+            self.hE = np.full(n, self.smin - self.cap)
+            self.hE_t = np.zeros(n)
+            self.nextE = None
+
+    # -------------------------------------------------------------- charge cost
+    def ccost(self, u, uy, x):
+        if x <= 0.0:
+            return 0.0
+        return self.ch[u].time(uy, uy + x)
+
+    def rates(self, u, uy, r):
+        cc = self.ch[u]
+        if cc.constant:
+            rate = 3600.0 / cc.power_w
+            return rate, rate
+        return 3600.0 / cc.power(uy), 3600.0 / cc.power(uy + r)
+
+    # -------------------------------------------------------------- dominance
+    def dominates(self, a, b):
+        """Label ``a`` dominates label ``b`` (same node) for every continuation."""
+        L = self.L
+        ta, Da, sa, ua, uya, ra = L[a][1], L[a][2], L[a][3], L[a][4], L[a][7], L[a][8]
+        tb, Db, sb, ub, uyb, rb = L[b][1], L[b][2], L[b][3], L[b][4], L[b][7], L[b][8]
+        tol = 1e-9
+        if sa + ra < sb + rb - tol:
+            return False
+        d0 = sb - sa
+        if d0 > 0.0:
+            if ua < 0 or d0 > ra + tol:
+                return False
+            c0 = self.ccost(ua, uya, min(d0, ra))
+        else:
+            c0 = 0.0
+        if self.energy_obj:
+            excess = max(0.0, sa - sb)
+            if Da + excess < Db - self.tolE:
+                return True
+            if Da + excess > Db + self.tolE:
+                return False
+        if ta + c0 > tb + tol:
+            return False
+        if rb <= tol:
+            return True
+        # b can raise its SoC by x in [0, rb] at cost cb(x); a must match at no more time
+        ia, sa_ = self.rates(ua, uya, ra) if ua >= 0 else (_INF, _INF)
+        ib, _ = self.rates(ub, uyb, rb)
+        if sa_ <= ib or ua < 0:
+            # a's marginal charge cost never exceeds b's (or a already holds b's best SoC)
+            return True
+        cca, ccb = self.ch[ua], self.ch[ub]
+        xa = max(0.0, sb + rb - sa)
+        if xa > ra + tol:
+            return False
+        if cca.constant and ccb.constant:
+            return ta + self.ccost(ua, uya, min(xa, ra)) <= tb + self.ccost(ub, uyb, rb) + tol
+        return ta + c0 + (sa_ - ib) * rb <= tb + tol
+
+    # -------------------------------------------------------------- search
+    def run(self):
+        net, e, tau, ch = self.net, self.e, self.tau, self.ch
+        o, d = self.o, self.d
+        hT, hE = self.hT, self.hE
+        smin, cap, eps = self.smin, self.cap, self.eps
+        energy_obj = self.energy_obj
+        rate_min = self.rate_min
+        indptr, out_edges, etarget = net.out_indptr, net.out_edges, net.edge_target
+        if not energy_obj:
+            reqT, _, _ = K.tree_requirements(self.nextT, etarget, e, d, smin, cap, net.n_nodes)
+        else:
+            reqT = None
+        # label: [node, t, D, s, u, ud, ua, uy, r, parent, edge, depth, stops]
+        L = self.L = []
+        alive = []
+        closed = []
+        at_node: dict[int, list[int]] = {}
+        heap = []
+        best = [(_INF, _INF), None]  # (key), (label, delta, completion)
+        tolE = self.tolE
+        neg = self.neg_cycle
+
+        def improves(c1, c2):
+            b1, b2 = best[0]
+            if not energy_obj:
+                return c1 < b1
+            if c1 < b1 - tolE:
+                return True
+            return c1 <= b1 + tolE and c2 < b2
+
+        def offer(c1, c2, lab, delta, completion):
+            if improves(c1, c2):
+                best[0] = (c1, c2)
+                best[1] = (lab, delta, completion)
+
+        def key_of(lab):
+            rec = L[lab]
+            w, t, D, s, _u, _r = rec[0], rec[1], rec[2], rec[3], rec[4], rec[8]
+            deficit = smin + hE[w] - s if hE is not None else 0.0
+            if deficit > 0.0:
+                lbc = deficit * rate_min
+            else:
+                lbc = 0.0
+            if energy_obj:
+                return D + hE[w], t + hT[w] + lbc
+            return t + hT[w] + lbc, 0.0
+
+        def insert(rec):
+            w = rec[0]
+            lab = len(L)
+            L.append(rec)
+            alive.append(True)
+            closed.append(False)
+            lst = at_node.get(w)
+            if lst is None:
+                lst = at_node[w] = []
+            else:
+                for j in lst:
+                    if self.dominates(j, lab):
+                        alive[lab] = False
+                        return -1
+                keep = []
+                for j in lst:
+                    if self.dominates(lab, j):
+                        alive[j] = False
+                    else:
+                        keep.append(j)
+                lst[:] = keep
+            lst.append(lab)
+            return lab
+
+        def arrive(rec):
+            """Process a label arriving at its node: destination, charger options, insert."""
+            w = rec[0]
+            if w == d:
+                lab = insert(rec)
+                if lab >= 0:
+                    offer(
+                        rec[2] if energy_obj else rec[1],
+                        rec[1] if energy_obj else 0.0,
+                        lab,
+                        0.0,
+                        None,
+                    )
+                    if not neg:
+                        closed[lab] = True
+                        return
+                    push(lab)
+                return
+            cw = ch[w]
+            if cw is None:
+                recs = (rec,)
+            else:
+                recs = self.charger_options(rec, cw)
+            for r_ in recs:
+                lab = insert(r_)
+                if lab < 0:
+                    continue
+                if self.complete_now(lab, reqT, offer):
+                    closed[lab] = True
+                    continue
+                push(lab)
+
+        def push(lab):
+            k1, k2 = key_of(lab)
+            if k1 == _INF or k2 == _INF:
+                return
+            if not improves(k1, k2) and best[1] is not None:
+                return
+            heapq.heappush(heap, (k1, k2, lab))
+
+        # origin
+        if self.s0 < smin:
+            return None
+        arrive([o, 0.0, 0.0, self.s0, -1, -1, 0.0, 0.0, 0.0, -1, -1, 0, ()])
+        n_pop = 0
+        while heap:
+            k1, k2, lab = heapq.heappop(heap)
+            if not alive[lab] or closed[lab]:
+                continue
+            b1, b2 = best[0]
+            if energy_obj:
+                if k1 > b1 + tolE:
+                    break
+                if k1 >= b1 - tolE and k2 >= b2:
+                    continue
+            elif k1 >= b1:
+                break
+            closed[lab] = True
+            n_pop += 1
+            rec = L[lab]
+            v, t, D, s, u, ud, ua, uy, r, _, _, depth, stops = rec
+            for j in range(indptr[v], indptr[v + 1]):
+                k = out_edges[j]
+                w = etarget[k]
+                if hT[w] == _INF:
+                    continue
+                ek = e[k]
+                s1 = s - ek
+                if s1 > cap:
+                    s1 = cap
+                    r1 = 0.0
+                else:
+                    r1 = r if r < cap - s1 else cap - s1
+                D1 = D + (s - s1)
+                t1 = t + tau[k]
+                uy1 = uy
+                if s1 < smin:
+                    need = smin - s1 + eps
+                    if u < 0 or need > r1:
+                        continue
+                    t1 += ch[u].time(uy, uy + need)
+                    uy1 = uy + need
+                    s1 += need
+                    r1 -= need
+                arrive([w, t1, D1, s1, u, ud, ua, uy1, r1, lab, k, depth + 1, stops])
+        self.n_labels = len(L)
+        self.n_pop = n_pop
+        return best[1]
+
+    def charger_options(self, rec, cw):
+        w, t, D, s, u, ud, ua, uy, r, parent, edge, depth, stops = rec
+        cap = self.cap
+        out = []
+
+        def switch(t_, s_, stops_):
+            return [w, t_, D, s_, w, depth, s_, s_, max(0.0, cap - s_), parent, edge, depth, stops_]
+
+        def commit(y):
+            if u >= 0 and y > ua + 1e-12:
+                return stops + ((ud, u, ua, y),)
+            return stops
+
+        if u < 0:
+            out.append(switch(t, s, stops))
+            return out
+        cu = self.ch[u]
+        both_constant = cu.constant and cw.constant
+        if both_constant and cu.power_w <= cw.power_w:
+            out.append(switch(t, s, commit(uy)))
+            return out
+        out.append(rec)  # keep deferring to u, w unused
+        fills = []
+        if r > 1e-12:
+            fills.append(r)
+            if not both_constant:
+                for k in range(1, CURVE_SPLITS):
+                    fills.append(r * k / CURVE_SPLITS)
+                if not cu.constant:
+                    for sb in cu.s:
+                        if uy < sb < uy + r:
+                            fills.append(sb - uy)
+        if not both_constant:
+            out.append(switch(t, s, commit(uy)))
+        for x in fills:
+            out.append(switch(t + cu.time(uy, uy + x), s + x, commit(uy + x)))
+        return out
+
+    def complete_now(self, lab, reqT, offer):
+        """Offer the best no-charge tree completion; True if it is optimal for this label."""
+        rec = self.L[lab]
+        w, t, D, s, u, uy, r = rec[0], rec[1], rec[2], rec[3], rec[4], rec[7], rec[8]
+        if not self.energy_obj:
+            R = reqT[w]
+            if R == _INF:
+                return False
+            if s >= R:
+                offer(t + self.hT[w], 0.0, lab, 0.0, "time")
+                return True
+            if u >= 0 and s + r >= R + self.eps:
+                x = R - s + self.eps
+                offer(t + self.ccost(u, uy, x) + self.hT[w], 0.0, lab, x, "time")
+            return False
+        if self.neg_cycle:
+            return False
+        R, top = self.reqE[w], self.topE[w]
+        if R == _INF or R > top:
+            return False
+        if R <= s <= top:
+            offer(D + self.totE[w], t + self.hE_t[w], lab, 0.0, "energy")
+            return True
+        if u >= 0 and s < R and s + r >= R + self.eps and R + self.eps <= top:
+            x = R - s + self.eps
+            offer(D + self.totE[w], t + self.ccost(u, uy, x) + self.hE_t[w], lab, x, "energy")
+        return False
+
+    # -------------------------------------------------------------- reconstruction
+    def walk_of(self, found):
+        lab, delta, completion = found
+        L = self.L
+        rec = L[lab]
+        edges = []
+        j = lab
+        while j >= 0 and L[j][10] >= 0:
+            edges.append(L[j][10])
+            j = L[j][9]
+        edges.reverse()
+        stops = {pos: y for (pos, _node, _a, y) in rec[12]}
+        u, ud, ua, uy = rec[4], rec[5], rec[6], rec[7]
+        if u >= 0 and uy + delta > ua + 1e-12:
+            stops[ud] = uy + delta
+        if completion is not None:
+            nxt = self.nextT if completion == "time" else self.nextE
+            v = rec[0]
+            guard = 0
+            while v != self.d and guard <= self.net.n_nodes:
+                k = int(nxt[v])
+                edges.append(k)
+                v = int(self.net.edge_target[k])
+                guard += 1
+        return edges, stops
+
+
+def _answer_from_sim(net, sim, battery, path_nodes, reason):
+    C = battery.capacity_wh
+    stops = [
+        ChargingStop(
+            node=net.node_ids[node],
+            energy_wh=y - a,
+            duration_s=dt,
+            soc_arrival=a / C,
+            soc_departure=y / C,
+        )
+        for (_pos, node, a, y, dt) in sim["stops"]
+    ]
+    return Answer(
+        feasible=True,
+        path=[net.node_ids[i] for i in path_nodes],
+        charging_stops=stops,
+        energy_wh=sim["energy_wh"],
+        drive_time_s=sim["drive_time_s"],
+        charge_time_s=sim["charge_time_s"],
+        total_time_s=sim["drive_time_s"] + sim["charge_time_s"],
+        soc_final=sim["s_end"] / C,
+        reason=reason,
+    )
+
+
+def _repair_and_simulate(net, e, tau, chargers, battery, edges, stops):
+    """Simulate; where rounding leaves a node a hair below the reserve, raise the last earlier
+    stop by the deficit (never accept a walk infeasible in the simulation)."""
+    for _ in range(8):
+        sim = simulate_walk(net, e, tau, chargers, battery, edges, stops)
+        if sim["feasible"]:
+            return sim
+        smin = battery.soc_min * battery.capacity_wh
+        socs = sim["soc_wh"]
+        i = next(i for i, s in enumerate(socs) if s < smin)
+        prior = [p for p in stops if p < i]
+        deficit = smin - socs[i]
+        if not prior or deficit > 1e-6 * battery.capacity_wh:
+            break
+        p = max(prior)
+        stops[p] = stops[p] + deficit * (1 + 1e-9) + 1e-12 * battery.capacity_wh
+    raise PlannerError("internal: the chosen walk failed its exact re-simulation")
+
+
+def plan(query, network=None, *, observations=None) -> Answer:
+    """Plan a battery-feasible optimal route with charging stops.
+
+    Parameters
+    ----------
+    query : dict or Query
+        ``{"network", "vehicle", "battery", "origin", "destination", "objective",
+        "payload_kg"}``; ``network`` omitted when passed as ``network=``; ``battery`` may be
+        omitted when the vehicle carries one.
+    network : Network, optional
+        A network loaded once with :func:`~planner.network.load_network` (or anything it
+        accepts).
+    observations : object, optional
+        Per-edge consumption observations with ``apply(network, energy_wh, payload_kg) ->
+        numpy.ndarray`` (adjusted energies in ``network.edge_keys`` order).
+
+    Returns
+    -------
+    Answer
+        The route, charging stops, energy [Wh], times [s] and final SoC; ``feasible`` False
+        with a ``reason`` when no route exists.
+
+    Raises
+    ------
+    NetworkFormatError, UnknownNode, UnknownTerrain
+        Bad field, unknown node, terrain missing in the vehicle.
+    """
+    q = _parse_query(query, network)
+    if network is None:
+        if q.network is None:
+            raise NetworkFormatError(
+                "network: give it in the query or as network=", field="network"
+            )
+        net = load_network(q.network)
+    else:
+        net = load_network(network)
+    battery = q.battery or q.vehicle.battery
+    if battery is None:
+        raise NetworkFormatError(
+            "battery: give it in the query or in vehicle.battery", field="battery"
+        )
+    o = net.index_of(q.origin, "origin")
+    d = net.index_of(q.destination, "destination")
+    e = edge_energy_wh(net, q.vehicle, q.payload_kg)
+    if observations is not None:
+        e = np.asarray(observations.apply(net, e, q.payload_kg), dtype=float)
+        if e.shape != (net.n_edges,) or not np.all(np.isfinite(e)):
+            raise NetworkFormatError(
+                "observations: apply() must return one finite energy per edge", field="observations"
+            )
+    tau = edge_time_s(net, q.vehicle)
+    chargers = _charger_table(net, battery.capacity_wh)
+    C = battery.capacity_wh
+    s0, smin = battery.soc_initial * C, battery.soc_min * C
+    if s0 < smin:
+        return _infeasible_energy(
+            net,
+            e,
+            chargers,
+            battery,
+            o,
+            d,
+            f"the battery starts below its reserve ({battery.soc_initial}"
+            f" < soc_min {battery.soc_min})",
+        )
+    if o == d:
+        return Answer(
+            feasible=True,
+            path=[q.origin],
+            energy_wh=0.0,
+            drive_time_s=0.0,
+            charge_time_s=0.0,
+            total_time_s=0.0,
+            soc_final=battery.soc_initial,
+            reason="origin is the destination",
+        )
+    S = _Search(net, e, tau, chargers, battery, o, d, q.objective)
+    if not S.prepare():
+        return Answer(
+            feasible=False,
+            reason=f"unreachable: no path from {q.origin!r} to {q.destination!r}",
+            unreachable=True,
+        )
+    found = None
+    if q.objective == "time":
+        reqT, _, _ = K.tree_requirements(
+            S.nextT, net.edge_target, e, d, smin, battery.soc_max * C, net.n_nodes
+        )
+        if s0 >= reqT[o]:
+            found = (None, 0.0, "time")
+    else:
+        S.prepare_energy()
+        if not S.neg_cycle and S.reqE[o] <= s0 <= S.topE[o]:
+            found = (None, 0.0, "energy")
+    if found is None:
+        if S.hE is None:
+            S.prepare_energy()
+        found = S.run()
+        if found is None:
+            return _infeasible_energy(net, e, chargers, battery, o, d, None)
+        edges, stops = S.walk_of(found)
+    else:
+        nxt = S.nextT if found[2] == "time" else S.nextE
+        edges, v = [], o
+        while v != d:
+            k = int(nxt[v])
+            edges.append(k)
+            v = int(net.edge_target[k])
+        stops = {}
+    sim = _repair_and_simulate(net, e, tau, chargers, battery, edges, stops)
+    reason = f"{q.objective}-optimal"
+    if any(not chargers[node].constant for (_p, node, _a, _y, _dt) in sim["stops"]):
+        reason += (
+            f" (curved chargers: charge split between consecutive curved stops chosen "
+            f"on a 1/{CURVE_SPLITS} grid of the slack, see planner.search)"
+        )
+    else:
+        reason += " (exact)"
+    return _answer_from_sim(net, sim, battery, sim["nodes"], reason)
+
+
+def _infeasible_energy(net, e, chargers, battery, o, d, why) -> Answer:
+    C = battery.capacity_wh
+    smin, cap, s0 = battery.soc_min * C, battery.soc_max * C, battery.soc_initial * C
+    is_ch = np.array([c is not None for c in chargers], dtype=np.bool_)
+    need = K.least_start_requirement(
+        net.edge_source,
+        net.edge_target,
+        np.asarray(e, float),
+        is_ch,
+        d,
+        smin,
+        cap,
+        net.n_nodes,
+        net.n_nodes + 1,
+    )
+    if o == d:
+        need_o = smin
+    else:
+        need_o = float(need[o])
+    src, dst = net.node_ids[o], net.node_ids[d]
+    if need_o == _INF:
+        # distinguish topology from energy
+        reach = K.reverse_dijkstra(
+            net.in_indptr, net.in_edges, net.edge_source, np.ones(net.n_edges), d, net.n_nodes
+        )[0]
+        if reach[o] == _INF:
+            return Answer(
+                feasible=False,
+                unreachable=True,
+                reason=f"unreachable: no path from {src!r} to {dst!r}",
+            )
+        return Answer(
+            feasible=False,
+            unreachable=False,
+            reason=(
+                f"not enough energy: {dst!r} cannot be reached from {src!r} even starting "
+                f"at soc_max ({battery.soc_max}); some leg between chargers needs more than "
+                f"the usable window of {cap - smin:.1f} Wh"
+            ),
+        )
+    extra = max(0.0, need_o - s0)
+    msg = (
+        f"not enough energy: reaching {dst!r} from {src!r} needs a start SoC of at least "
+        f"{need_o:.1f} Wh ({need_o / C:.4f}), {extra:.1f} Wh more than the "
+        f"{s0:.1f} Wh available"
+    )
+    if why:
+        msg = f"not enough energy: {why}; " + msg[len("not enough energy: ") :]
+    return Answer(feasible=False, unreachable=False, extra_start_energy_wh=extra, reason=msg)
