@@ -841,8 +841,42 @@ def _nmea_checksum_ok(line: str) -> bool | None:
         return False
 
 
-def _tod_seconds(stamp) -> float:
-    return stamp.hour * 3600.0 + stamp.minute * 60.0 + stamp.second + stamp.microsecond * 1e-6
+def _nmea_time_of_day(field: str) -> float:
+    """``hhmmss[.ss]`` to seconds after midnight [s]."""
+    if len(field) < 6 or not field[:6].isdigit():
+        raise ValueError(f"time {field!r} is not hhmmss.ss")
+    h, m, sec = int(field[0:2]), int(field[2:4]), float(field[4:])
+    if h > 23 or m > 59 or not 0.0 <= sec < 61.0:
+        raise ValueError(f"time {field!r} out of range")
+    return h * 3600.0 + m * 60.0 + sec
+
+
+def _nmea_degrees(field: str, hemisphere: str, deg_digits: int, allowed: str) -> float:
+    """``(d)ddmm.mmmm`` plus hemisphere to signed decimal degrees [deg]."""
+    if hemisphere not in allowed or len(hemisphere) != 1:
+        raise ValueError(f"hemisphere {hemisphere!r} must be one of {tuple(allowed)}")
+    dot = field.find(".")
+    head = field if dot < 0 else field[:dot]
+    # Degrees are the digits before the last two of the integer part (leading zeros of the
+    # degrees are optional, as some loggers drop them).
+    if not 3 <= len(head) <= deg_digits + 2 or not head.isdigit():
+        raise ValueError(f"coordinate {field!r} is not {'d' * deg_digits}mm.mmmm")
+    deg = int(head[:-2])
+    minutes = float(field[len(head) - 2 :])
+    if minutes >= 60.0:
+        raise ValueError(f"coordinate {field!r} has minutes >= 60")
+    value = deg + minutes / 60.0
+    return -value if hemisphere in "SW" else value
+
+
+def _nmea_date(field: str):
+    """``ddmmyy`` to a date (years 2000-2099 for yy < 80, else 1900s)."""
+    from datetime import date
+
+    if len(field) != 6 or not field.isdigit():
+        raise ValueError(f"date {field!r} is not ddmmyy")
+    yy = int(field[4:6])
+    return date(2000 + yy if yy < 80 else 1900 + yy, int(field[2:4]), int(field[0:2]))
 
 
 def read_nmea(
@@ -920,25 +954,38 @@ def read_nmea(
         body = line[: line.rfind("*")] if "*" in line else line
         try:
             msg = pynmea2.parse(body)
-            stamp = msg.timestamp
-        except (pynmea2.ParseError, ValueError, TypeError, AttributeError) as exc:
+        except (pynmea2.ParseError, ValueError, TypeError) as exc:
             raise ValueError(
                 f"{label}: line {lineno}: cannot parse {kind} sentence ({exc})"
             ) from None
-        if stamp is None:
-            continue  # no time: no usable epoch
-        if not hasattr(stamp, "hour"):
-            raise ValueError(f"{label}: line {lineno}: malformed time field {stamp!r}")
+        data = msg.data  # fields by position (faster than pynmea2's attribute lookup)
         try:
-            if msg.lat and msg.lon:
-                lat, lon = float(msg.latitude), float(msg.longitude)
-                if msg.lat_dir not in ("N", "S") or msg.lon_dir not in ("E", "W"):
-                    raise ValueError("hemisphere must be N/S and E/W")
+            if kind == "GGA":
+                # time, lat, N/S, lon, E/W, quality, satellites, HDOP, altitude, M, ...
+                f_time, f_lat, f_ns, f_lon, f_ew = data[0:5]
+                f_qual = data[5] if len(data) > 5 else ""
+                f_alt = data[8] if len(data) > 8 else ""
+            else:
+                # time, status, lat, N/S, lon, E/W, speed (kn), course, date (ddmmyy), ...
+                f_time, f_status, f_lat, f_ns, f_lon, f_ew = data[0:6]
+                f_sog = data[6] if len(data) > 6 else ""
+                f_cog = data[7] if len(data) > 7 else ""
+                f_date = data[8] if len(data) > 8 else ""
+        except ValueError:
+            raise ValueError(
+                f"{label}: line {lineno}: {kind} sentence has too few fields"
+            ) from None
+        if not f_time:
+            continue  # no time: no usable epoch
+        try:
+            tod = _nmea_time_of_day(f_time)
+            if f_lat and f_lon:
+                lat = _nmea_degrees(f_lat, f_ns, 2, "NS")
+                lon = _nmea_degrees(f_lon, f_ew, 3, "EW")
             else:
                 lat = lon = None
         except ValueError as exc:
-            raise ValueError(f"{label}: line {lineno}: malformed coordinate ({exc})") from None
-        tod = _tod_seconds(stamp)
+            raise ValueError(f"{label}: line {lineno}: malformed {kind} field ({exc})") from None
         # Sentences in a row with one time of day form an epoch; a second GGA (or RMC)
         # with the same time starts a repeated epoch, handled by ``duplicates``.
         if last is None or last["tod"] != tod or last["seen_" + kind]:
@@ -962,19 +1009,17 @@ def read_nmea(
             if kind == "GGA":
                 if lat is not None:
                     last["lat"], last["lon"], last["gga"] = lat, lon, True
-                last["alt"] = float(msg.altitude) if msg.altitude not in (None, "") else None
-                last["qual"] = int(msg.gps_qual) if msg.gps_qual not in (None, "") else None
+                last["alt"] = float(f_alt) if f_alt else None
+                last["qual"] = int(f_qual) if f_qual else None
             else:
-                if msg.status == "V":
+                if f_status == "V":
                     continue
                 if lat is not None and not last["gga"]:
                     last["lat"], last["lon"] = lat, lon
-                last["date"] = msg.datestamp
-                last["sog"] = (
-                    float(msg.spd_over_grnd) if msg.spd_over_grnd not in (None, "") else None
-                )
-                last["cog"] = float(msg.true_course) if msg.true_course not in (None, "") else None
-        except (ValueError, TypeError) as exc:
+                last["date"] = _nmea_date(f_date) if f_date else None
+                last["sog"] = float(f_sog) if f_sog else None
+                last["cog"] = float(f_cog) if f_cog else None
+        except ValueError as exc:
             raise ValueError(f"{label}: line {lineno}: malformed {kind} field ({exc})") from None
 
     if not epochs:
