@@ -1,0 +1,440 @@
+"""Calibration of the extended vehicle model from trips with electrical monitoring.
+
+Each 1 Hz sample gives speed ``v``, acceleration ``a``, grade ``theta`` and the measured
+battery power ``P`` (positive = discharge). The parameters of
+:func:`energy_model.extended.battery_power` are fitted by non-linear least squares over all
+samples (``scipy.optimize.least_squares``, bounded trust-region):
+
+    min  sum_i (P_model(v_i, a_i, theta_i; p) - P_i)^2
+
+Identifiability
+---------------
+The model sees the vehicle only through these combinations:
+
+* ``Km`` (copper loss), ``Kv`` (aerodynamics / eta), ``Kt`` (rolling / eta) and
+  ``auxiliary_power_w``: identifiable (``Kt`` from steady driving, ``Kv`` from its speed
+  dependence, ``Km`` from the quadratic growth with force, i.e. from hard acceleration,
+  ``auxiliary_power_w`` from standstill and the intercept).
+* ``mass_kg`` and ``drivetrain_efficiency`` enter the grade and inertia forces only as
+  ``mass/eta`` (times ``rotating_mass_factor`` for inertia): **only the ratio is
+  identifiable**. ``mass_kg`` is therefore fixed (1919 kg for the MOTIVES car, from its
+  dynamometer settings) and ``drivetrain_efficiency`` is the fitted ratio given that mass;
+  any error in the assumed mass moves into the efficiency.
+* ``rotating_mass_factor`` is confounded with ``drivetrain_efficiency`` through the inertia
+  term and separable only by the (weak) grade term: fixed at 1 unless asked for; then the
+  fitted efficiency absorbs the rotating inertia (it can exceed the true efficiency).
+* The physical constants inside ``Kv`` and ``Kt`` (``rho*Cd*Af``, ``f_rl``) are not
+  separable from ``eta``.
+* ``regen_efficiency`` is identifiable from the braking samples (the ratio of recovered to
+  modelled negative power); on a dynamometer with no grade it is well determined.
+
+Confidence intervals are 95 % normal intervals from a cluster-robust (sandwich) covariance
+with one cluster per trip or test: ``C = (J^T J)^-1 (sum_c J_c^T r_c r_c^T J_c) (J^T J)^-1 *
+G/(G-1)``. Samples within a trip are strongly autocorrelated, so the naive
+``s^2 (J^T J)^-1`` would be far too narrow; clustering by trip treats trips as the
+independent units. With fewer clusters than parameters + 2 the naive covariance is used
+and flagged.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .extended import VehicleModel, battery_power
+from .readers import LabTest
+from .trace import Trace
+
+__all__ = [
+    "CalibrationResult",
+    "FITTABLE",
+    "DEFAULT_FIT",
+    "MOTIVES_MASS_KG",
+    "calibrate",
+    "calibration_samples",
+]
+
+MOTIVES_MASS_KG = 1919.0
+FITTABLE = (
+    "Km",
+    "Kv",
+    "Kt",
+    "drivetrain_efficiency",
+    "regen_efficiency",
+    "auxiliary_power_w",
+    "rotating_mass_factor",
+)
+DEFAULT_FIT = (
+    "Km",
+    "Kv",
+    "Kt",
+    "drivetrain_efficiency",
+    "regen_efficiency",
+    "auxiliary_power_w",
+)
+_START = {
+    "Km": 1e-4,
+    "Kv": 0.4,
+    "Kt": 200.0,
+    "drivetrain_efficiency": 0.9,
+    "regen_efficiency": 0.7,
+    "auxiliary_power_w": 400.0,
+    "rotating_mass_factor": 1.0,
+}
+_SCALE = {
+    "Km": 1e-4,
+    "Kv": 0.1,
+    "Kt": 100.0,
+    "drivetrain_efficiency": 0.1,
+    "regen_efficiency": 0.1,
+    "auxiliary_power_w": 100.0,
+    "rotating_mass_factor": 0.1,
+}
+_BOUNDS = {
+    "Km": (0.0, 0.05),
+    "Kv": (0.0, 20.0),
+    "Kt": (0.0, 1e5),
+    "drivetrain_efficiency": (0.05, 2.0),
+    "regen_efficiency": (0.0, 1.5),
+    "auxiliary_power_w": (0.0, 1e5),
+    "rotating_mass_factor": (0.5, 3.0),
+}
+_STRUCTURAL = {
+    "mass_kg": "not identifiable: enters only as mass/drivetrain_efficiency; fixed",
+    "drivetrain_efficiency": "identifiable only as mass/eta: the value holds for the fixed mass",
+    "rotating_mass_factor": "confounded with drivetrain_efficiency through the inertia term",
+    "Kv": "identifiable (battery-referred rho*Cd*Af/(2 eta); its factors are not separable)",
+    "Kt": "identifiable (battery-referred f_rl*m*g/eta; its factors are not separable)",
+    "Km": "identifiable from the growth of loss with force (hard acceleration)",
+    "regen_efficiency": "identifiable from braking samples",
+    "auxiliary_power_w": "identifiable from standstill and the intercept",
+}
+
+
+@dataclass(frozen=True)
+class CalibrationResult:
+    """A fitted vehicle with its uncertainty.
+
+    Parameters
+    ----------
+    vehicle : VehicleModel
+        The calibrated vehicle (fixed values where not fitted).
+    parameters : dict of str to float
+        Fitted values, in model units (``Km`` [W/N^2], ``Kv`` [N s^2/m^2], ``Kt`` [N],
+        efficiencies [-], ``auxiliary_power_w`` [W]).
+    std_errors : dict of str to float
+        Cluster-robust standard errors, same units.
+    ci95 : dict of str to (float, float)
+        95 % confidence intervals, same units.
+    fixed : dict of str to float
+        Parameters held fixed (``mass_kg`` always).
+    correlation : dict of str to dict of str to float
+        Correlation matrix of the fitted parameters' estimates.
+    identifiability : dict of str to str
+        Per parameter: structural statement, plus ``weakly identified`` flags from the data
+        (relative standard error above 50 %, or a correlation above 0.95 with another).
+    residual_rms_w, residual_mean_w : float
+        RMS and mean of ``P_model - P_measured`` over the samples [W].
+    energy_rel_error : dict of str to float
+        Per trip/test: ``E_model / E_measured - 1`` (in-sample) [-].
+    n_samples, n_units : int
+        Samples and trips/tests used.
+    source : str
+        ``lab``, ``road`` or ``both``.
+    speed_source : str
+        ``can`` (on-board speed) or ``gnss`` (positions, as at estimation time).
+    ci_method : str
+        ``cluster-robust`` or ``naive`` (too few clusters).
+    """
+
+    vehicle: VehicleModel
+    parameters: dict
+    std_errors: dict
+    ci95: dict
+    fixed: dict
+    correlation: dict
+    identifiability: dict
+    residual_rms_w: float
+    residual_mean_w: float
+    energy_rel_error: dict
+    n_samples: int
+    n_units: int
+    source: str
+    speed_source: str
+    ci_method: str
+    options: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        """JSON-ready summary."""
+        return {
+            "vehicle": self.vehicle.to_dict(),
+            "parameters": dict(self.parameters),
+            "std_errors": dict(self.std_errors),
+            "ci95": {k: [lo, hi] for k, (lo, hi) in self.ci95.items()},
+            "fixed": dict(self.fixed),
+            "correlation": self.correlation,
+            "identifiability": dict(self.identifiability),
+            "residual_rms_w": self.residual_rms_w,
+            "residual_mean_w": self.residual_mean_w,
+            "energy_rel_error": dict(self.energy_rel_error),
+            "n_samples": self.n_samples,
+            "n_units": self.n_units,
+            "source": self.source,
+            "speed_source": self.speed_source,
+            "ci_method": self.ci_method,
+            "options": dict(self.options),
+        }
+
+
+def calibration_samples(
+    unit,
+    *,
+    speed_source: str = "can",
+    grade_window_m: float = 100.0,
+    gnss_options: dict | None = None,
+):
+    """Regressors and measured power of one trip or test.
+
+    Parameters
+    ----------
+    unit : Trace or LabTest
+        A road trip (needs channels ``power_w``, and ``speed_mps`` for ``speed_source="can"``)
+        or a dynamometer test (flat, speed from the dynamometer).
+    speed_source : str
+        ``"can"``: on-board speed, acceleration by central differences, grade from elevation
+        over the integrated distance. ``"gnss"``: :func:`energy_model.trip_energy.gnss_kinematics`
+        with ``gnss_options``. Lab tests always use the dynamometer speed.
+    grade_window_m : float
+        Elevation smoothing length [m].
+    gnss_options : dict, optional
+        Keyword arguments for ``gnss_kinematics``.
+
+    Returns
+    -------
+    speed_mps, acceleration_mps2, slope_rad, power_w, step_s : numpy.ndarray
+    """
+    from .trip_energy import _steps, can_kinematics, gnss_kinematics
+
+    if isinstance(unit, LabTest):
+        t = np.asarray(unit.time_s, dtype=float)
+        v = np.asarray(unit.speed_mps, dtype=float)
+        a = np.gradient(v, t) if v.size > 1 else np.zeros_like(v)
+        return v, a, np.zeros_like(v), np.asarray(unit.power_w, dtype=float), _steps(t)
+    if not isinstance(unit, Trace):
+        raise ValueError(
+            f"calibration data must be Trace or LabTest objects, got {type(unit).__name__}"
+        )
+    label = unit.name or "<trace>"
+    if "power_w" not in unit.channels:
+        raise ValueError(f"trace {label!r} has no 'power_w' channel (battery power) to fit")
+    if speed_source == "can":
+        kin = can_kinematics(unit, grade_window_m=grade_window_m)
+    elif speed_source == "gnss":
+        opts = dict(gnss_options or {})
+        opts.setdefault("grade_window_m", grade_window_m)
+        kin = gnss_kinematics(unit, **opts)
+    else:
+        raise ValueError(f"speed_source must be 'can' or 'gnss', got {speed_source!r}")
+    return (
+        kin.speed_mps,
+        kin.acceleration_mps2,
+        kin.slope_rad,
+        np.asarray(unit.channels["power_w"], dtype=float),
+        _steps(unit.time_s),
+    )
+
+
+def _unit_name(unit, i: int) -> str:
+    name = getattr(unit, "name", "") or ""
+    return name if name else f"#{i}"
+
+
+def calibrate(
+    data,
+    *,
+    mass_kg: float = MOTIVES_MASS_KG,
+    fit=DEFAULT_FIT,
+    fixed: dict | None = None,
+    speed_source: str = "can",
+    grade_window_m: float = 100.0,
+    gnss_options: dict | None = None,
+    cruise_speed_mps: float = 10.0,
+    initial: dict | None = None,
+) -> CalibrationResult:
+    """Fit the extended vehicle model to trips and/or dynamometer tests.
+
+    Parameters
+    ----------
+    data : Trace, LabTest or iterable of them
+        Road trips with ``power_w`` (and ``speed_mps`` for CAN speed), dynamometer tests, or
+        a mix (``source`` then reads ``both``).
+    mass_kg : float
+        Vehicle mass, held fixed (not identifiable separately from the efficiency) [kg].
+    fit : sequence of str
+        Parameters to fit, from :data:`FITTABLE`.
+    fixed : dict, optional
+        Values for parameters not fitted (defaults: ``rotating_mass_factor`` 1,
+        ``regen_efficiency`` 1, ``drivetrain_efficiency`` 1, others 0).
+    speed_source : str
+        ``"can"`` or ``"gnss"`` (see :func:`calibration_samples`).
+    grade_window_m : float
+        Elevation smoothing length [m].
+    gnss_options : dict, optional
+        Options of :func:`energy_model.trip_energy.gnss_kinematics` for ``"gnss"``.
+    cruise_speed_mps : float
+        Planner cruise speed stored in the vehicle [m/s].
+    initial : dict, optional
+        Starting values for the fitted parameters.
+
+    Returns
+    -------
+    CalibrationResult
+    """
+    from scipy.optimize import least_squares
+
+    if isinstance(data, (Trace, LabTest)):
+        data = [data]
+    units = list(data)
+    if not units:
+        raise ValueError("data is empty: give at least one trip or test")
+    fit = tuple(fit)
+    bad = [p for p in fit if p not in FITTABLE]
+    if bad or not fit:
+        raise ValueError(f"fit must name parameters from {FITTABLE}; got {list(fit)}")
+    if len(set(fit)) != len(fit):
+        raise ValueError(f"fit names a parameter twice: {list(fit)}")
+    fixed = dict(fixed or {})
+    clash = sorted(set(fixed) & set(fit))
+    if clash:
+        raise ValueError(f"parameters both fitted and fixed: {clash}")
+    unknown = sorted(set(fixed) - set(FITTABLE) - {"mass_kg"})
+    if unknown:
+        raise ValueError(f"fixed names unknown parameter(s) {unknown}")
+    mass_kg = float(fixed.pop("mass_kg", mass_kg))
+    if not np.isfinite(mass_kg) or mass_kg <= 0:
+        raise ValueError(f"mass_kg must be positive [kg], got {mass_kg!r}")
+    base = {
+        "Km": 0.0,
+        "Kv": 0.0,
+        "Kt": 0.0,
+        "drivetrain_efficiency": 1.0,
+        "regen_efficiency": 1.0,
+        "auxiliary_power_w": 0.0,
+        "rotating_mass_factor": 1.0,
+    }
+    base.update({k: float(v) for k, v in fixed.items()})
+
+    kinds = set()
+    cols = []
+    names = []
+    for i, unit in enumerate(units):
+        kinds.add("lab" if isinstance(unit, LabTest) else "road")
+        cols.append(
+            calibration_samples(
+                unit,
+                speed_source=speed_source,
+                grade_window_m=grade_window_m,
+                gnss_options=gnss_options,
+            )
+        )
+        names.append(_unit_name(unit, i))
+    v, a, th, P, dt = (np.concatenate(c) for c in zip(*cols, strict=True))
+    cluster = np.concatenate([np.full(len(c[0]), j) for j, c in enumerate(cols)])
+    if v.size < len(fit) + 2:
+        raise ValueError(f"only {v.size} samples for {len(fit)} parameters")
+
+    def vehicle_of(x) -> VehicleModel:
+        vals = dict(base)
+        vals.update(dict(zip(fit, (float(xi) for xi in x), strict=True)))
+        return VehicleModel(mass_kg=mass_kg, cruise_speed_mps=cruise_speed_mps, **vals)
+
+    def residual(x):
+        return battery_power(vehicle_of(x), v, a, th) - P
+
+    start = dict(_START)
+    start.update(initial or {})
+    x0 = np.array([start[p] for p in fit], dtype=float)
+    lo = np.array([_BOUNDS[p][0] for p in fit])
+    hi = np.array([_BOUNDS[p][1] for p in fit])
+    x0 = np.clip(x0, lo + 1e-12 * (hi - lo), hi - 1e-12 * (hi - lo))
+    sol = least_squares(residual, x0, bounds=(lo, hi), x_scale=np.array([_SCALE[p] for p in fit]))
+    if not sol.success:
+        raise ValueError(f"calibration did not converge: {sol.message}")
+    x = sol.x
+    r = sol.fun
+    J = sol.jac
+    # Cluster-robust covariance (module docstring).
+    G = len(units)
+    k = len(fit)
+    try:
+        bread = np.linalg.inv(J.T @ J)
+    except np.linalg.LinAlgError:
+        bread = np.linalg.pinv(J.T @ J)
+    if G >= k + 2:
+        meat = np.zeros((k, k))
+        for j in range(G):
+            sel = cluster == j
+            g = J[sel].T @ r[sel]
+            meat += np.outer(g, g)
+        cov = bread @ meat @ bread * (G / (G - 1.0))
+        ci_method = "cluster-robust"
+    else:
+        cov = bread * float(r @ r) / max(1, r.size - k)
+        ci_method = "naive"
+    se = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        corr = cov / np.outer(se, se)
+    corr = np.where(np.isfinite(corr), corr, 0.0)
+
+    vehicle = vehicle_of(x)
+    params = {p: float(xi) for p, xi in zip(fit, x, strict=True)}
+    std_errors = {p: float(s) for p, s in zip(fit, se, strict=True)}
+    ci95 = {
+        p: (float(xi - 1.96 * s), float(xi + 1.96 * s)) for p, xi, s in zip(fit, x, se, strict=True)
+    }
+    ident = {}
+    for i, p in enumerate(fit):
+        notes = [_STRUCTURAL.get(p, "")]
+        rel = se[i] / abs(x[i]) if x[i] != 0 else np.inf
+        if rel > 0.5:
+            notes.append(f"weakly identified by these data (relative std error {rel:.0%})")
+        for j, q in enumerate(fit):
+            if j != i and abs(corr[i, j]) > 0.95:
+                notes.append(f"estimate correlated with {q} (r = {corr[i, j]:+.2f})")
+        if abs(x[i] - lo[i]) < 1e-9 * max(1.0, abs(lo[i])) or abs(x[i] - hi[i]) < 1e-9 * max(
+            1.0, abs(hi[i])
+        ):
+            notes.append("at its bound: the interval is not meaningful")
+        ident[p] = "; ".join(n for n in notes if n)
+    ident["mass_kg"] = _STRUCTURAL["mass_kg"]
+    fixed_out = {"mass_kg": mass_kg}
+    fixed_out.update({p: base[p] for p in FITTABLE if p not in fit})
+    model_p = r + P
+    energy_rel = {}
+    for j, name in enumerate(names):
+        sel = cluster == j
+        e_meas = float(np.dot(P[sel], dt[sel]))
+        e_mod = float(np.dot(model_p[sel], dt[sel]))
+        energy_rel[name] = e_mod / e_meas - 1.0 if e_meas != 0 else float("nan")
+    source = "both" if len(kinds) == 2 else next(iter(kinds))
+    return CalibrationResult(
+        vehicle=vehicle,
+        parameters=params,
+        std_errors=std_errors,
+        ci95=ci95,
+        fixed=fixed_out,
+        correlation={
+            p: {q: float(corr[i, j]) for j, q in enumerate(fit)} for i, p in enumerate(fit)
+        },
+        identifiability=ident,
+        residual_rms_w=float(np.sqrt(np.mean(r * r))),
+        residual_mean_w=float(np.mean(r)),
+        energy_rel_error=energy_rel,
+        n_samples=int(v.size),
+        n_units=G,
+        source=source,
+        speed_source=speed_source,
+        ci_method=ci_method,
+        options={"grade_window_m": float(grade_window_m), **dict(gnss_options or {})},
+    )

@@ -1,0 +1,485 @@
+"""Trip energy and average power from GNSS alone (latitude, longitude, elevation, time).
+
+Pipeline (:func:`gnss_kinematics`), built for what real loggers do:
+
+1. **Held positions.** A receiver (or logger) that repeats its last fix while standing still,
+   or while no new fix arrived, writes rows whose (lat, lon) equal the previous row's. They
+   carry no new information: only the rows where the position changed are kept as fixes
+   (for MOTIVES trips this reproduces the ``gnss_new`` channel, which is not needed).
+2. **Latency.** Fix ``k`` is placed at ``time_s[k] - gnss_lag_s`` (MOTIVES positions lag CAN
+   speed by about 0.13 s; default 0).
+3. **Along-track distance.** Fixes go to the local East-North-Up plane
+   (:func:`energy_model.gnss.geodetic_to_enu`); the cumulative chord length ``s`` between
+   fixes is the one-dimensional position (the thesis projects on the direction of motion;
+   a real route turns, the path length does not care). Tangential speed and acceleration
+   are its first and second time derivatives, with no centripetal part.
+4. **Gaps.** ``s`` is interpolated linearly onto a regular grid of the trace's nominal step:
+   a stop (positions held, tiny displacement) gives a near-zero speed, a dropout while moving
+   gives the mean speed across it.
+5. **Timing glitches (optional, on by default).** Fix instants jitter inside their 1 s log
+   bins, so a chord sometimes spans 0.3 s or 2 s while its time stamps say 1 s: a spike of
+   the per-step increment ``u = diff(s)``. A Hampel filter replaces increments further than
+   ``glitch_threshold`` scaled MADs (and more than 0.5 m) from the median of the 5 nearest
+   by that median, then all increments are rescaled so the total distance is unchanged.
+6. **Velocity and acceleration** by the optimal backward differences over a queue
+   (:func:`energy_model.velocity.velocity_series`, Eq. 3.37, and
+   :func:`energy_model.acceleration.acceleration_series`), each referred to its queue
+   centre (``Q dt/2`` before the newest sample) and interpolated to the trace times. ``Q``
+   comes from :func:`energy_model.noise.auto_queue_size` unless given.
+7. **Grade** from elevation over distance (:func:`energy_model.extended.grade_from_elevation`;
+   elevation integer metres updating every 2-5 s is smoothed over ``grade_window_m``).
+
+:func:`estimate_trip_energy` feeds these into the extended model
+(:func:`energy_model.extended.battery_power`) and integrates: ``E = sum_i P_i dt_i / 3600``
+[Wh], with ``dt_i`` the time to the next sample (the last sample takes the nominal step, so a
+1 Hz binned trip of ``n`` rows lasts ``n`` seconds).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .extended import (
+    VehicleModel,
+    battery_power,
+    grade_from_elevation,
+    unbiased_battery_power,
+)
+from .trace import Trace
+
+__all__ = [
+    "GnssKinematics",
+    "TripEstimate",
+    "METHODS",
+    "gnss_kinematics",
+    "can_kinematics",
+    "estimate_trip_energy",
+    "gnss_distance_m",
+    "as_vehicle_model",
+]
+
+METHODS = ("proposed", "two_point", "unbiased", "can_speed")
+
+
+@dataclass(frozen=True)
+class GnssKinematics:
+    """Speed, acceleration and grade of a trip at the trace's sample times.
+
+    Parameters
+    ----------
+    time_s : numpy.ndarray
+        The trace's sample times [s].
+    distance_m : numpy.ndarray
+        Cumulative along-track distance [m].
+    speed_mps : numpy.ndarray
+        Speed over ground, >= 0 [m/s].
+    acceleration_mps2 : numpy.ndarray
+        Tangential acceleration [m/s^2].
+    slope_rad : numpy.ndarray
+        Road grade angle [rad] (0 without elevation).
+    Q : int
+        Queue size of the velocity estimate (0 when not from positions) [-].
+    acceleration_Q : int
+        Queue size of the acceleration estimate [-].
+    noise_sigma_m : float
+        White positioning-noise std of the along-track distance (NaN when not estimated) [m].
+    sigma_v_mps : float
+        Predicted std of the speed estimate (NaN when not estimated) [m/s].
+    sigma_a_mps2 : float
+        Predicted std of the acceleration estimate, white part (NaN when not estimated)
+        [m/s^2].
+    n_fixes : int
+        Distinct positions used [-].
+    n_glitches : int
+        Increments replaced by the timing-glitch filter [-].
+    """
+
+    time_s: np.ndarray
+    distance_m: np.ndarray
+    speed_mps: np.ndarray
+    acceleration_mps2: np.ndarray
+    slope_rad: np.ndarray
+    Q: int
+    acceleration_Q: int
+    noise_sigma_m: float
+    sigma_v_mps: float
+    sigma_a_mps2: float
+    n_fixes: int
+    n_glitches: int
+
+
+@dataclass(frozen=True)
+class TripEstimate:
+    """Estimated energy of one trip.
+
+    Parameters
+    ----------
+    energy_wh : float
+        Battery energy over the trip, positive = consumed [Wh].
+    average_power_w : float
+        ``energy / duration`` [W].
+    time_s : numpy.ndarray
+        Sample times [s].
+    speed_mps : numpy.ndarray
+        Speed used per sample [m/s].
+    power_w : numpy.ndarray
+        Battery power per sample [W].
+    distance_m : float
+        Trip distance [m].
+    Q : int
+        Velocity queue size (0 for ``can_speed``) [-].
+    noise_sigma_m : float
+        Estimated white positioning noise (NaN for ``can_speed``) [m].
+    method : str
+        ``proposed``, ``two_point``, ``unbiased`` or ``can_speed``.
+    duration_s : float
+        Integration time, ``sum dt_i`` [s].
+    acceleration_mps2 : numpy.ndarray
+        Acceleration used per sample [m/s^2].
+    slope_rad : numpy.ndarray
+        Grade angle used per sample [rad].
+    """
+
+    energy_wh: float
+    average_power_w: float
+    time_s: np.ndarray
+    speed_mps: np.ndarray
+    power_w: np.ndarray
+    distance_m: float
+    Q: int
+    noise_sigma_m: float
+    method: str
+    duration_s: float
+    acceleration_mps2: np.ndarray
+    slope_rad: np.ndarray
+
+
+def _check_trace(trace) -> Trace:
+    if not isinstance(trace, Trace):
+        raise ValueError(f"trace must be an energy_model.trace.Trace, got {type(trace).__name__}")
+    if len(trace) < 3:
+        raise ValueError(f"trace has {len(trace)} samples; at least 3 are needed")
+    return trace
+
+
+def as_vehicle_model(vehicle, terrain: str = "road") -> VehicleModel:
+    """A :class:`VehicleModel` from itself or a dict (its ``to_dict`` or the planner JSON)."""
+    if isinstance(vehicle, VehicleModel):
+        return vehicle
+    if isinstance(vehicle, dict):
+        return VehicleModel.from_dict(vehicle, terrain=terrain)
+    raise ValueError(
+        f"vehicle must be a VehicleModel or a dict of its fields, got {type(vehicle).__name__}"
+    )
+
+
+def _nominal_step(t: np.ndarray) -> float:
+    return float(np.median(np.diff(t)))
+
+
+def _distinct_fixes(trace: Trace) -> np.ndarray:
+    """Indices of rows whose (lat, lon) differ from the previous row's (first row kept)."""
+    lat, lon = trace.lat_deg, trace.lon_deg
+    changed = (np.diff(lat) != 0) | (np.diff(lon) != 0)
+    return np.flatnonzero(np.r_[True, changed])
+
+
+def _fix_distances(trace: Trace, idx: np.ndarray) -> np.ndarray:
+    from .gnss import geodetic_to_enu
+
+    east, north, _ = geodetic_to_enu(trace.lat_deg[idx], trace.lon_deg[idx])
+    return np.r_[0.0, np.cumsum(np.hypot(np.diff(east), np.diff(north)))]
+
+
+def gnss_distance_m(trace: Trace) -> float:
+    """Path length of a trace: sum of chords between successive distinct fixes [m]."""
+    trace = _check_trace(trace)
+    idx = _distinct_fixes(trace)
+    if idx.size < 2:
+        return 0.0
+    return float(_fix_distances(trace, idx)[-1])
+
+
+def _hampel_increments(u: np.ndarray, threshold: float, half_window: int = 2):
+    """Replace outlying increments by the local median; keep the total (module docstring)."""
+    from scipy.ndimage import median_filter
+
+    size = 2 * half_window + 1
+    med = median_filter(u, size=size, mode="nearest")
+    mad = median_filter(np.abs(u - med), size=size, mode="nearest")
+    bad = np.abs(u - med) > np.maximum(threshold * 1.4826 * mad, 0.5)
+    out = np.where(bad, med, u)
+    total, new_total = u.sum(), out.sum()
+    if new_total > 0:
+        out = out * (total / new_total)
+    return out, int(bad.sum())
+
+
+def _grade(trace: Trace, distance: np.ndarray, grade_window_m: float) -> np.ndarray:
+    if trace.elevation_m is None:
+        return np.zeros_like(distance)
+    return grade_from_elevation(distance, trace.elevation_m, window_m=grade_window_m)
+
+
+def _check_queue_arg(label: str, Q, minimum: int):
+    if Q is None:
+        return None
+    if isinstance(Q, bool) or not isinstance(Q, (int, np.integer)) or Q < minimum:
+        raise ValueError(f"{label} must be an integer >= {minimum} or None, got {Q!r}")
+    return int(Q)
+
+
+def gnss_kinematics(
+    trace: Trace,
+    *,
+    Q: int | None = None,
+    acceleration_Q: int | None = None,
+    gnss_lag_s: float = 0.0,
+    repair_glitches: bool = True,
+    glitch_threshold: float = 3.0,
+    grade_window_m: float = 100.0,
+    target_velocity_variance: float = 1.0,
+) -> GnssKinematics:
+    """Speed, acceleration and grade from positions, elevation and time only.
+
+    Only ``time_s``, ``lat_deg``, ``lon_deg`` and ``elevation_m`` of the trace are read.
+
+    Parameters
+    ----------
+    trace : Trace
+        The trip.
+    Q : int, optional
+        Velocity queue size; by default :func:`energy_model.noise.auto_queue_size` on the
+        along-track distance with ``target_velocity_variance`` [-].
+    acceleration_Q : int, optional
+        Acceleration queue size (>= 2); by default ``max(Q, 2)`` [-].
+    gnss_lag_s : float
+        Latency of the positions: fix ``k`` is placed at ``time_s[k] - gnss_lag_s`` [s].
+    repair_glitches : bool
+        Apply the timing-glitch filter (module docstring, step 5).
+    glitch_threshold : float
+        Hampel threshold in scaled MADs [-] (> 0).
+    grade_window_m : float
+        Elevation smoothing length along the path [m].
+    target_velocity_variance : float
+        Target of the automatic queue choice [(m/s)^2].
+
+    Returns
+    -------
+    GnssKinematics
+        Series at ``trace.time_s``.
+    """
+    from .acceleration import acceleration_series
+    from .noise import auto_queue_size, estimate_position_noise
+    from .velocity import velocity_series
+
+    trace = _check_trace(trace)
+    Q = _check_queue_arg("Q", Q, 1)
+    Qa = _check_queue_arg("acceleration_Q", acceleration_Q, 2)
+    lag = float(gnss_lag_s)
+    if not np.isfinite(lag) or abs(lag) > 10:
+        raise ValueError(f"gnss_lag_s must be finite and within +-10 s, got {gnss_lag_s!r}")
+    thr = float(glitch_threshold)
+    if not np.isfinite(thr) or thr <= 0:
+        raise ValueError(f"glitch_threshold must be positive, got {glitch_threshold!r}")
+    t = trace.time_s
+    n = len(trace)
+    dt = _nominal_step(t)
+    idx = _distinct_fixes(trace)
+    zeros = np.zeros(n)
+    nan = float("nan")
+    if idx.size < 3:
+        # Never moved (or too few fixes to difference): standing still all along.
+        return GnssKinematics(
+            t, zeros, zeros, zeros.copy(), zeros.copy(), Q or 1, Qa or 2, nan, nan, nan,
+            int(idx.size), 0,
+        )  # fmt: skip
+    s_fix = _fix_distances(trace, idx)
+    t_fix = t[idx] - lag
+    m = int(np.floor((t_fix[-1] - t_fix[0]) / dt)) + 1
+    grid = t_fix[0] + dt * np.arange(m)
+    if m < 4:
+        raise ValueError(f"trace spans too short a time ({t_fix[-1] - t_fix[0]:.3g} s) to estimate")
+    s_grid = np.interp(grid, t_fix, s_fix)
+    n_glitch = 0
+    if repair_glitches:
+        u, n_glitch = _hampel_increments(np.diff(s_grid), thr)
+        s_grid = np.r_[0.0, np.cumsum(u)]
+    noise = estimate_position_noise(s_grid, dt, max_window=min(12, m - 1))
+    if Q is None:
+        Q, _ = auto_queue_size(s_grid, dt, target_velocity_variance, max_window=min(12, m - 1))
+    Q = min(Q, m - 1)
+    Qa = max(Q, 2) if Qa is None else Qa
+    Qa = min(Qa, m - 1)
+    v = velocity_series(s_grid, dt, Q)
+    a = acceleration_series(s_grid, dt, Qa) if Qa >= 2 else np.zeros_like(s_grid)
+    # Refer each estimate to its queue centre, then sample at the trace times. Outside the
+    # span of the fixes the vehicle stands (held position before the first / after the last).
+    speed = np.maximum(np.interp(t, grid - Q * dt / 2.0, v, left=0.0, right=0.0), 0.0)
+    acc = np.interp(t, grid - Qa * dt / 2.0, a, left=0.0, right=0.0)
+    dist = np.interp(t, grid, s_grid)
+    slope = _grade(trace, dist, grade_window_m)
+    sigma_v = float(np.sqrt(noise.velocity_variance(Q)))
+    # Acceleration noise: white part only. Over the short windows of a 1 Hz car trace the
+    # estimator's random-walk part cannot be told apart from the vehicle's own changes of
+    # acceleration, and counting it as noise over-corrects Km*F^2 by kilowatts.
+    sigma_a = _acceleration_sigma(noise, Qa, dt, white_only=True)
+    return GnssKinematics(
+        time_s=t,
+        distance_m=dist,
+        speed_mps=speed,
+        acceleration_mps2=acc,
+        slope_rad=slope,
+        Q=int(Q),
+        acceleration_Q=int(Qa),
+        noise_sigma_m=float(noise.sigma_white_m),
+        sigma_v_mps=sigma_v,
+        sigma_a_mps2=sigma_a,
+        n_fixes=int(idx.size),
+        n_glitches=n_glitch,
+    )
+
+
+def _acceleration_sigma(noise, Qa: int, dt: float, white_only: bool = False) -> float:
+    """Predicted std of the acceleration estimate under the white + random-walk noise model.
+
+    ``Var[ah] = (sigma_w^2 w^T w + q dt sum_k S_k^2) / dt^4``, ``S_k`` the tail sums of the
+    weights ``w`` (as for the velocity in :mod:`energy_model.noise`) [m/s^2].
+    """
+    from .acceleration import acceleration_weights
+
+    w = acceleration_weights(Qa)
+    tails = np.cumsum(w[::-1])[::-1]
+    var = noise.sigma_white_m**2 * float(w @ w)
+    if not white_only:
+        var += noise.random_walk_m2ps * dt * float(tails @ tails)
+    return float(np.sqrt(var) / (dt * dt))
+
+
+def can_kinematics(trace: Trace, *, grade_window_m: float = 100.0) -> GnssKinematics:
+    """Kinematics from the trace's on-board speed channel ``speed_mps`` (reference role).
+
+    Acceleration is the central difference of speed over time (``numpy.gradient``); distance
+    the running integral of speed (each sample's speed held for its step); grade from the
+    elevation over that distance.
+    """
+    trace = _check_trace(trace)
+    if "speed_mps" not in trace.channels:
+        raise ValueError("method 'can_speed' needs a 'speed_mps' channel in the trace")
+    v = np.asarray(trace.channels["speed_mps"], dtype=float)
+    if not np.all(np.isfinite(v)) or np.any(v < 0):
+        raise ValueError("channel 'speed_mps' must be finite and non-negative")
+    t = trace.time_s
+    steps = _steps(t)
+    a = np.gradient(v, t)
+    dist = np.cumsum(v * steps) - 0.5 * v * steps
+    slope = _grade(trace, dist, grade_window_m)
+    nan = float("nan")
+    return GnssKinematics(t, dist, v, a, slope, 0, 0, nan, nan, nan, 0, 0)
+
+
+def _steps(t: np.ndarray) -> np.ndarray:
+    return np.r_[np.diff(t), _nominal_step(t)]
+
+
+def estimate_trip_energy(
+    trace: Trace,
+    vehicle,
+    *,
+    method: str = "proposed",
+    Q: int | None = None,
+    acceleration_Q: int | None = None,
+    gnss_lag_s: float = 0.0,
+    repair_glitches: bool = True,
+    glitch_threshold: float = 3.0,
+    grade_window_m: float = 100.0,
+    target_velocity_variance: float = 1.0,
+) -> TripEstimate:
+    """Trip energy [Wh] and average power [W] from GNSS alone and a calibrated vehicle.
+
+    ``E = sum_i P_battery(v_i, a_i, theta_i) dt_i / 3600`` (extended model, see
+    :mod:`energy_model.extended`).
+
+    Parameters
+    ----------
+    trace : Trace
+        The trip; only time, latitude, longitude and elevation are used, except for
+        ``method="can_speed"``, which uses the ``speed_mps`` channel instead of positions.
+    vehicle : VehicleModel or dict
+        Calibrated vehicle (a dict in :meth:`VehicleModel.to_dict` or planner form).
+    method : str
+        ``"proposed"`` (optimal weights, queue ``Q``), ``"two_point"`` (``Q = 1``, the thesis
+        baseline, second difference for acceleration), ``"unbiased"`` (proposed plus the
+        Hermite bias correction with the estimated speed noise, method.md section 2, and the
+        acceleration-noise term ``Km*(k_r m sigma_a/eta)^2`` removed; the noise std is taken
+        proportional to speed, as timing jitter of the fixes makes it) or ``"can_speed"``.
+    Q : int, optional
+        Velocity queue size; automatic (noise estimate, Algorithm 1) when omitted.
+    acceleration_Q, gnss_lag_s, repair_glitches, glitch_threshold, grade_window_m,
+    target_velocity_variance
+        As in :func:`gnss_kinematics`.
+
+    Returns
+    -------
+    TripEstimate
+    """
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {', '.join(METHODS)}; got {method!r}")
+    model = as_vehicle_model(vehicle)
+    trace = _check_trace(trace)
+    if method == "can_speed":
+        kin = can_kinematics(trace, grade_window_m=grade_window_m)
+    else:
+        if method == "two_point":
+            if Q not in (None, 1):
+                raise ValueError(f"method 'two_point' uses Q = 1; got Q={Q!r}")
+            Q, acceleration_Q = 1, 2
+        kin = gnss_kinematics(
+            trace,
+            Q=Q,
+            acceleration_Q=acceleration_Q,
+            gnss_lag_s=gnss_lag_s,
+            repair_glitches=repair_glitches,
+            glitch_threshold=glitch_threshold,
+            grade_window_m=grade_window_m,
+            target_velocity_variance=target_velocity_variance,
+        )
+    if method == "unbiased" and np.isfinite(kin.sigma_v_mps):
+        # Timing jitter makes the along-track error proportional to speed: the pooled
+        # variance sigma^2 is spread as sigma^2 * v^2 / mean(v^2) (zero when standing).
+        v = kin.speed_mps
+        ms = float(np.mean(v * v))
+        scale = v / np.sqrt(ms) if ms > 0 else np.zeros_like(v)
+        sigma_a = kin.sigma_a_mps2 if np.isfinite(kin.sigma_a_mps2) else 0.0
+        power = unbiased_battery_power(
+            model,
+            v,
+            kin.sigma_v_mps * scale,
+            kin.acceleration_mps2,
+            kin.slope_rad,
+            sigma_a=sigma_a * scale,
+        )
+    else:
+        power = battery_power(model, kin.speed_mps, kin.acceleration_mps2, kin.slope_rad)
+    power = np.asarray(power, dtype=float)
+    steps = _steps(kin.time_s)
+    duration = float(steps.sum())
+    energy_wh = float(np.dot(power, steps) / 3600.0)
+    if not np.isfinite(energy_wh):
+        raise ValueError("trip energy is not finite; check the trace and vehicle values")
+    return TripEstimate(
+        energy_wh=energy_wh,
+        average_power_w=energy_wh * 3600.0 / duration,
+        time_s=kin.time_s,
+        speed_mps=kin.speed_mps,
+        power_w=power,
+        distance_m=float(kin.distance_m[-1]),
+        Q=int(kin.Q),
+        noise_sigma_m=float(kin.noise_sigma_m),
+        method=method,
+        duration_s=duration,
+        acceleration_mps2=kin.acceleration_mps2,
+        slope_rad=kin.slope_rad,
+    )
