@@ -149,8 +149,6 @@ def gauss_markov(n: int, dt: float, sigma: float, tau: float, rng) -> np.ndarray
     numpy.ndarray
         Samples, shape ``(n,)``.
     """
-    from scipy.signal import lfilter
-
     if sigma < 0 or not np.isfinite(sigma):
         raise ValueError(f"sigma must be a finite non-negative number, got {sigma!r}")
     if tau <= 0 or not np.isfinite(tau):
@@ -159,7 +157,27 @@ def gauss_markov(n: int, dt: float, sigma: float, tau: float, rng) -> np.ndarray
     w = rng.normal(0.0, sigma * np.sqrt(1.0 - rho * rho), n)
     if n:
         w[0] = rng.normal(0.0, sigma)
-    return lfilter([1.0], [1.0, -rho], w)
+    return _ar1(w, rho, dt / tau)
+
+
+def _ar1(w: np.ndarray, rho: float, decay_per_step: float) -> np.ndarray:
+    """``x_k = rho x_{k-1} + w_k`` (``x_0 = w_0``) without a Python loop per sample.
+
+    Within a block starting at ``s``: ``x_{s+i} = rho^i (rho x_{s-1} + sum_{j<=i} rho^-j
+    w_{s+j})``; blocks are short enough that ``rho^-i`` stays below 1e3 (no loss of
+    precision beyond ~1e-13 relative).
+    """
+    n = w.size
+    x = np.empty(n)
+    block = max(1, int(np.log(1e3) / decay_per_step))
+    prev = 0.0
+    for s in range(0, n, block):
+        seg = w[s : s + block]
+        i = np.arange(seg.size)
+        up = rho ** (-i)
+        x[s : s + seg.size] = rho**i * (rho * prev + np.cumsum(seg * up))
+        prev = x[s + seg.size - 1]
+    return x
 
 
 def positioning_error(n, dt, terrain, speed_mps, error_model, rng):

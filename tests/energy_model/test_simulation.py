@@ -90,6 +90,19 @@ def test_correlated_error_model_matches_table_5_3_over_the_ensemble(condition):
     assert_allclose(d.var(), 2 * sw**2 + 2 * sc2 * (1 - rho), rtol=0.1)
 
 
+def test_gauss_markov_equals_the_recursion():
+    rho = np.exp(-0.2 / 0.3)
+    a = gauss_markov(3000, 0.2, 1.5, 0.3, np.random.default_rng(1))
+    rng = np.random.default_rng(1)
+    w = rng.normal(0.0, 1.5 * np.sqrt(1 - rho**2), 3000)
+    w[0] = rng.normal(0.0, 1.5)
+    x = np.empty(3000)
+    x[0] = w[0]
+    for k in range(1, 3000):
+        x[k] = rho * x[k - 1] + w[k]
+    assert_allclose(a, x, atol=1e-12)
+
+
 def test_gauss_markov_autocorrelation():
     rng = np.random.default_rng(5)
     x = np.array([gauss_markov(400, 1.0, 2.0, 10.0, rng) for _ in range(500)])
