@@ -239,3 +239,31 @@ def test_ground_speed_scalar_and_bad_input():
         ground_speed([np.nan], [1.0])
     with pytest.raises(ValueError, match="method"):
         ground_speed([1.0], [1.0], 0.1, method="median")
+
+
+def test_turning_path_per_axis_velocity_and_corrected_ground_speed():
+    """A circle of radius 20 m at 1 m/s with white position noise: the norm of the per-axis
+    velocity is biased upwards by about sigma_v^2 / (2 v); the corrected ground speed is not."""
+    from energy_model.gnss import planar_velocity
+    from energy_model.velocity import velocity_std
+
+    rng = np.random.default_rng(5)
+    dt, n, radius, speed, sigma_x, Q = 0.2, 40_000, 20.0, 1.0, 0.3, 5
+    theta = speed / radius * np.arange(n) * dt
+    truth = radius * np.column_stack([np.cos(theta), np.sin(theta)])
+    ve, vn = planar_velocity(truth + rng.normal(0, sigma_x, (n, 2)), dt, Q)
+    sigma_v = velocity_std(sigma_x, dt, Q)
+    raw = ground_speed(ve[Q:], vn[Q:])
+    corr = ground_speed(ve[Q:], vn[Q:], sigma_v)
+    assert raw.mean() - speed > 0.7 * sigma_v**2 / (2 * speed)
+    assert abs(corr.mean() - speed) < 0.015
+    # noise-free: the per-axis slope follows the circle (chord effect only)
+    ve0, vn0 = planar_velocity(truth, dt, Q)
+    assert_allclose(ground_speed(ve0[Q:], vn0[Q:]), speed, rtol=1e-3)
+
+
+def test_planar_velocity_bad_input():
+    from energy_model.gnss import planar_velocity
+
+    with pytest.raises(ValueError, match="positions_en"):
+        planar_velocity(np.zeros((10, 3)), 0.2, 2)
