@@ -364,8 +364,17 @@ class TractiveModel:
         numpy.ndarray or float
             Electrical input power [W]; same shape as ``speed`` (float for a scalar).
         """
-        p = tractive_power(speed, self.Km, self.Kv, self.Kt)
-        return p if p.ndim else float(p)
+        v = np.asarray(speed, dtype=float)
+        # Eq. 3.2 in place (two temporaries whatever the size); the same order of operations
+        # for scalars and arrays, so a scalar equals the matching array element exactly.
+        f = np.multiply(v, v)
+        f *= self.Kv
+        f += self.Kt
+        p = np.multiply(f, v)
+        f *= f
+        f *= self.Km
+        p += f
+        return p if np.ndim(p) else float(p)
 
     def power_derivative(self, speed):
         """``dP/dv = 4*Km*Kv^2*v^3 + 3*Kv*v^2 + 4*Km*Kv*Kt*v + Kt`` [W s/m].

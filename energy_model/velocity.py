@@ -460,14 +460,20 @@ def velocity_series(positions, dt, Q: int) -> np.ndarray:
     one_d = x.ndim == 1
     X = x[:, None] if one_d else x
     n, d = X.shape
-    out = np.empty((n, d))
     taps = optimal_weights(Q) / dt
+    if one_d:
+        # (d = 1) one convolution, the head prepended: no strided copy of the bulk
+        out = np.concatenate([np.empty(Q), np.convolve(x, taps, mode="valid")])
+        out[1:Q] = _head_slopes(X, None, Q)[:, 0] / dt
+        out[0] = out[1]  # forward difference (x_1 - x_0)/dt
+        return out
+    out = np.empty((n, d))
     for j in range(d):
         col = np.ascontiguousarray(X[:, j])
         out[Q:, j] = np.convolve(col, taps, mode="valid")
     out[1:Q] = _head_slopes(X, None, Q) / dt
     out[0] = out[1]  # forward difference (x_1 - x_0)/dt
-    return out[:, 0] if one_d else out
+    return out
 
 
 def two_point_velocity(positions, dt) -> np.ndarray:
