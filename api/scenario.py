@@ -636,6 +636,14 @@ class SweepAxis:
         what, unit, _ = _AXIS_UNITS[self.key]
         return f"{what} [{unit}]" if unit != "-" else what
 
+    def describe(self, value: float) -> str:
+        """``"payload 60 t"``: the value in display units, for legends."""
+        if self.key.startswith("Kt."):
+            return f"Kt {self.key[3:]} {self.display(value):.3g} kN"
+        what, unit, _ = _AXIS_UNITS[self.key]
+        unit = "" if unit == "-" else (" %" if unit == "%" else f" {unit}")
+        return f"{what} {self.display(value):.4g}{unit}"
+
     def display(self, value: float) -> float:
         if self.key.startswith("Kt."):
             return value * 1e-3
@@ -713,14 +721,16 @@ class _Ctx:
         if self._lines is None:
             self._lines = _TomlScanner(self.text).lines
         loc = tuple(loc)
+        if not loc:
+            return None
         for k in range(len(loc), 0, -1):
             if loc[:k] in self._lines:
                 return self._lines[loc[:k]]
         return None
 
-    def error(self, loc, message: str) -> ScenarioError:
+    def error(self, loc, message: str, line_loc=None) -> ScenarioError:
         loc = tuple(loc)
-        line = self.line(loc) if loc else None
+        line = self.line(line_loc or loc) if loc else None
         key = _dotted(loc) if loc else None
         where = f"{self.path.name}:{line}" if line else f"{self.path.name}"
         text = f"{where}: {key}: {message}" if key else f"{where}: {message}"
@@ -776,7 +786,16 @@ def _pydantic_message(err: dict) -> str:
 def _raise_validation(ctx: _Ctx, exc: ValidationError, prefix: tuple = ()) -> None:
     err = exc.errors()[0]
     loc = prefix + tuple(err["loc"])
-    raise ctx.error(loc, _pydantic_message(err)) from None
+    if "values" in loc:
+        k = loc.index("values")
+        ctx.line(())
+        if loc[: k + 1] not in ctx._lines and loc[:k] in ctx._lines:
+            loc = loc[:k] + loc[k + 1 :]  # the list shorthand ``axis = [...]``
+    msg = _pydantic_message(err)
+    line_loc = None
+    if msg.startswith("values") and ctx.line(loc + ("values",)) != ctx.line(loc):
+        line_loc = loc + ("values",)  # a sweep axis written as a table: point at its values
+    raise ctx.error(loc, msg, line_loc) from None
 
 
 def _read_json(ctx: _Ctx, loc: tuple, rel: str) -> tuple[Path, Any]:
@@ -1485,7 +1504,7 @@ def _plots(result: ScenarioResult, out: Path) -> dict[str, Path]:
 
 
 def _fmt(axis: SweepAxis, value) -> str:
-    return f"{axis.key}={value:g}"
+    return axis.describe(value)
 
 
 def _axis_figure(plt, result: ScenarioResult, axis: SweepAxis, others: list[SweepAxis]):
@@ -1501,14 +1520,19 @@ def _axis_figure(plt, result: ScenarioResult, axis: SweepAxis, others: list[Swee
     def other_label(k):
         return ", ".join(_fmt(o, v) for o, v in zip(others, k, strict=False) if v is not None)
 
-    per_series = len(queries) * max(1, len({other_key(r) for r in rows})) <= 10
-    fig, ax = plt.subplots(2, 2, figsize=(11, 7.5))
+    per_series = len({(r["query"], other_key(r)) for r in rows}) <= 12
+
+    def group_label(k, rs):
+        return other_label(k) or ", ".join(dict.fromkeys(r["query"] for r in rs))
+
+    fig, ax = plt.subplots(2, 2, figsize=(13, 7.5))
     (a_e, a_t), (a_s, a_f) = ax
     xs_all = sorted(axis.values)
     if per_series:
         series: dict = {}
         for r in rows:
             series.setdefault((r["query"], other_key(r)), []).append(r)
+        others_seen: dict = {}
         for (qn, ok), rs in series.items():
             rs = sorted(rs, key=lambda r: r["_params"][axis.key])
             x = [axis.display(r["_params"][axis.key]) for r in rs]
@@ -1520,12 +1544,19 @@ def _axis_figure(plt, result: ScenarioResult, axis: SweepAxis, others: list[Swee
                     for r in rs
                 ]
 
-            line = a_e.plot(x, col("energy_wh", 1e-3), marker="o", label=label)[0]
-            a_t.plot(x, col("total_time_s", 1 / 60), marker="o", color=line.get_color())
-            a_s.plot(x, col("soc_final", 100), marker="o", color=line.get_color())
-            infeasible = [xi for xi, r in zip(x, rs, strict=False) if not r["feasible"]]
+            color = f"C{queries.index(qn) % 10}"
+            k = others_seen.setdefault(ok, len(others_seen))
+            style = {
+                "color": color,
+                "ls": ("-", "--", ":", "-.")[k % 4],
+                "marker": ("o", "s", "^", "D", "v")[k % 5],
+            }
+            a_e.plot(x, col("energy_wh", 1e-3), label=label, **style)
+            a_t.plot(x, col("total_time_s", 1 / 60), **style)
+            a_s.plot(x, col("soc_final", 100), **style)
+            infeasible = [xi for xi, r in zip(x, rs, strict=True) if not r["feasible"]]
             if infeasible:
-                a_e.plot(infeasible, [0] * len(infeasible), "x", color=line.get_color(), ms=9)
+                a_e.plot(infeasible, [0] * len(infeasible), "x", color=color, ms=9)
         a_e.set_title("energy drawn (x: infeasible)")
         a_t.set_title("total time (drive + charge)")
         a_s.set_title("final state of charge")
@@ -1533,22 +1564,32 @@ def _axis_figure(plt, result: ScenarioResult, axis: SweepAxis, others: list[Swee
         groups: dict = {}
         for r in rows:
             groups.setdefault(other_key(r), []).append(r)
+        common_counts = []
         for ok, rs in groups.items():
-            x, e, t, s = [], [], [], []
+            # medians over the queries feasible at every value where any is feasible, so
+            # that the curves compare the same trips
+            by_v = {v: [r for r in rs if r["_params"][axis.key] == v] for v in xs_all}
+            live = [v for v in xs_all if any(r["feasible"] for r in by_v[v])]
+            common = set(r["query"] for r in rs)
+            for v in live:
+                common &= {r["query"] for r in by_v[v] if r["feasible"]}
+            common_counts.append(len(common))
+            x, e, t, st = [], [], [], []
             for v in xs_all:
-                sel = [r for r in rs if r["_params"][axis.key] == v and r["feasible"]]
+                sel = [r for r in by_v[v] if r["feasible"] and r["query"] in common]
                 x.append(axis.display(v))
                 e.append(_median([r["energy_wh"] * 1e-3 for r in sel]))
                 t.append(_median([r["total_time_s"] / 60 for r in sel]))
-                s.append(_median([r["n_charging_stops"] for r in sel]))
-            label = other_label(ok) or "all"
+                st.append(_median([r["n_charging_stops"] for r in sel]))
+            label = group_label(ok, rs)
             line = a_e.plot(x, e, marker="o", label=label)[0]
             a_t.plot(x, t, marker="o", color=line.get_color())
-            a_s.plot(x, s, marker="o", color=line.get_color())
-        n_q = len(queries)
-        a_e.set_title(f"energy drawn, median over feasible of {n_q} queries")
-        a_t.set_title("total time (drive + charge), median over feasible")
-        a_s.set_title("charging stops, median over feasible")
+            a_s.plot(x, st, marker="o", color=line.get_color())
+        n_c = min(common_counts) if common_counts else 0
+        what = f"median over the {n_c} queries feasible at each value shown"
+        a_e.set_title(f"energy drawn\n{what}", fontsize=10)
+        a_t.set_title(f"total time (drive + charge)\n{what}", fontsize=10)
+        a_s.set_title(f"charging stops\n{what}", fontsize=10)
     # feasible share over queries
     groups2: dict = {}
     for r in rows:
@@ -1560,7 +1601,7 @@ def _axis_figure(plt, result: ScenarioResult, axis: SweepAxis, others: list[Swee
             if sel:
                 x.append(axis.display(v))
                 f.append(100.0 * sum(r["feasible"] for r in sel) / len(sel))
-        a_f.plot(x, f, marker="o", label=other_label(ok) or "all")
+        a_f.plot(x, f, marker="o", label=group_label(ok, rs))
     a_f.set_title(f"feasible share of {len(queries)} queries")
     a_f.set_ylim(-5, 105)
     a_e.set_ylabel("energy [kWh]")
@@ -1571,12 +1612,14 @@ def _axis_figure(plt, result: ScenarioResult, axis: SweepAxis, others: list[Swee
         a.set_xlabel(axis.label)
         a.grid(True, alpha=0.3)
     handles, labels = a_e.get_legend_handles_labels()
-    if labels:
-        a_e.legend(fontsize=8)
-    if len(groups2) > 1:
+    if len(groups2) > 1 and per_series:
         a_f.legend(fontsize=8)
     fig.suptitle(f"{result.scenario.name}: sweep of {axis.label}")
-    fig.tight_layout()
+    if labels:
+        fig.legend(handles, labels, loc="center right", fontsize=8, frameon=False)
+        fig.tight_layout(rect=(0, 0, 0.78, 1))
+    else:
+        fig.tight_layout()
     return fig
 
 
@@ -1597,7 +1640,12 @@ def _soc_figure(plt, result: ScenarioResult):
         return None
     swept = [a for a in scenario.axes if a.key in rows[0]["_params"] and len(a.values) > 1]
     lead = swept[0] if swept else None
-    fixed = {a.key: a.values[0] for a in swept[1:]}
+    fixed = {}
+    for a in swept[1:]:  # other axes at the value with the most feasible routes
+        counts = [
+            sum(r["feasible"] for r in rows if r["_params"].get(a.key) == v) for v in a.values
+        ]
+        fixed[a.key] = a.values[counts.index(max(counts))]
     chosen = [r for r in rows if all(r["_params"].get(k) == v for k, v in fixed.items())]
     chosen = chosen[:8]
     networks = getattr(result, "_networks", {})
@@ -1624,7 +1672,8 @@ def _soc_figure(plt, result: ScenarioResult):
     if soc_min is not None:
         ax.axhline(100 * soc_min, color="k", ls="--", lw=1, label="reserve (soc_min)")
     q = next(q for q in scenario.queries if q.name == scenario.soc_query)
-    extra = ", ".join(f"{k}={v:g}" for k, v in fixed.items())
+    by_key = {a.key: a for a in swept}
+    extra = ", ".join(by_key[k].describe(v) for k, v in fixed.items())
     ax.set_title(
         f"{scenario.name}: SoC along route {q.name} ({q.origin} \u2192 {q.destination})"
         + (f"\n{extra}" if extra else "")

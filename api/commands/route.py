@@ -19,6 +19,8 @@ The network may be inline, a path relative to the query file, or given with --ne
 
   evplan route query.json --network network.json
   evplan route query.json --json        # the answer JSON, as POST /v1/routes returns it
+
+Exit status: 0 a feasible route, 1 no feasible route (the reason is printed), 2 bad input.
 """
 
 
@@ -152,4 +154,4 @@ def run(args) -> int:
         sys.stdout.write("\n")
     else:
         _print_answer(query, answer, network)
-    return 0
+    return 0 if answer.feasible else 1
