@@ -346,6 +346,16 @@ def identify_parameters(
     active = [names[k] for k in range(2) if best.active_mask[k] != 0]
     if active:
         message += f" (at the bound 0: {', '.join(active)}; its interval is one-sided)"
+    weak = [
+        names[k]
+        for k in range(n_par)
+        if math.isfinite(se[k]) and se[k] > abs(x[k]) and abs(x[k]) > 0
+    ]
+    if weak:
+        message += (
+            f" (poorly determined, standard error larger than the value: {', '.join(weak)}; "
+            "more distinct speeds per terrain would separate the parameters)"
+        )
     if dof == 0 and not absolute_sigma:
         message += " (no residual degrees of freedom: intervals are unbounded)"
     residuals = _residual_parts(x, v, idx)[0] - p

@@ -80,6 +80,7 @@ def test_simulate_identify_recover_within_confidence_intervals():
     )
     assert_allclose(result.rmse_w, np.sqrt(np.mean(result.residuals_w**2)))
     assert 1.5 < result.rmse_w < 2.5
+    assert "poorly determined" not in result.message
     assert result.covariance.shape == (5, 5)
     assert np.all(np.linalg.eigvalsh(result.covariance) > 0)
     assert energy_model.identify_parameters is identify_parameters
@@ -177,6 +178,7 @@ def test_table_5_1_achieved_fit():
     pure_error = 8 * np.sum(std**2) / (6 * 9 - 6)
     lack_of_fit = 9 * np.sum(result.residuals_w**2) / result.dof
     assert_allclose(lack_of_fit / pure_error, 17.23, rtol=2e-3)
+    assert "poorly determined" in result.message and "Km" in result.message
     # weak identification: Km and Kt strongly anti-correlated
     cov = result.covariance
     corr = cov[0, 2] / math.sqrt(cov[0, 0] * cov[2, 2])

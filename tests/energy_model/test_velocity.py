@@ -352,3 +352,24 @@ def test_weights_bad_queue(fn):
     for bad in (0, -3, 2.0, "3", None):
         with pytest.raises(ValueError, match="Q"):
             fn(bad)
+
+
+@settings(max_examples=30, deadline=None)
+@given(
+    Q=st.integers(1, 10),
+    n_extra=st.integers(0, 25),
+    scale=st.floats(0.01, 100.0),
+    shift=st.floats(-1e6, 1e6),
+    seed=st.integers(0, 2**16),
+)
+def test_property_velocity_series_times_time_scaling(Q, n_extra, scale, shift, seed):
+    """Irregular times: stretching time by ``scale`` divides the velocity by it; shifting the
+    clock changes nothing."""
+    rng = np.random.default_rng(seed)
+    n = Q + 1 + n_extra
+    t = np.cumsum(rng.uniform(0.1, 1.0, n))
+    x = rng.normal(0, 5, (n, 2))
+    base = velocity_series_times(t, x, Q)
+    assert np.all(np.isfinite(base))
+    assert_allclose(velocity_series_times(t * scale, x, Q), base / scale, rtol=1e-8, atol=1e-9)
+    assert_allclose(velocity_series_times(t + shift, x, Q), base, rtol=1e-6, atol=1e-6)
