@@ -1,0 +1,190 @@
+"""GSDC check: speed error of the estimators against the SPAN reference.
+
+Independent anchors: the data README's table "Phone fixes against the SPAN reference" (speed
+from consecutive fixes: bias and s.d. per phone), a synthetic drive with known motion, and the
+identity of the proposed estimator with a centred Savitzky-Golay filter of order 2.
+"""
+
+from __future__ import annotations
+
+import json
+from datetime import datetime, timedelta, timezone
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from energy_model.gsdc import list_gsdc_pairs, run_gsdc_check, speed_error_study
+
+MTV1 = "2020-05-14-US-MTV-1"
+# README: speed from positions, bias and s.d. (m/s), per drive/phone
+README_TWO_POINT = {
+    f"{MTV1}/Pixel4": (0.008, 0.50),
+    f"{MTV1}/Pixel4XLModded": (0.015, 0.26),
+    "2020-06-05-US-MTV-2/Pixel4": (0.013, 0.56),
+    "2020-06-05-US-MTV-2/Pixel4XL": (0.021, 2.09),
+}
+
+
+@pytest.fixture(scope="module")
+def one_drive(gsdc_dir):
+    study = speed_error_study(gsdc_dir, drives=[MTV1], phones=["Pixel4"])
+    assert list(study) == [f"{MTV1}/Pixel4"]
+    return study[f"{MTV1}/Pixel4"]
+
+
+def test_one_drive_two_point_matches_readme(one_drive):
+    m = one_drive["methods"]["two_point"]
+    bias, sd = README_TWO_POINT[f"{MTV1}/Pixel4"]
+    assert abs(m["bias_mps"] - bias) < 0.02
+    assert_allclose(m["rmse_mps"], np.hypot(sd, bias), rtol=0.05)
+    assert one_drive["n_gaps"] == 2  # the README's two 2 s gaps
+    assert one_drive["n_scored"] > 1500
+
+
+def test_one_drive_proposed_beats_two_point(one_drive):
+    m = one_drive["methods"]
+    two = m["two_point"]["rmse_mps"]
+    best_q = one_drive["best_q"]
+    assert 2 <= best_q <= 9  # an interior optimum: noise against lag
+    assert m[f"proposed_q{best_q}"]["rmse_mps"] < 0.5 * two
+    assert abs(m[f"proposed_q{best_q}"]["bias_mps"]) < 0.05
+    # the automatic choice (noise.auto_queue_size defaults) also beats the two-point difference
+    assert m["auto"]["q"] == one_drive["auto_q"] >= 2
+    assert m["auto"]["rmse_mps"] < two
+    # Q = 1 is the two-point difference
+    assert m["proposed_q1"]["rmse_mps"] == pytest.approx(two, rel=1e-12)
+
+
+def test_one_drive_alignment(one_drive):
+    m = one_drive["methods"]
+    for Q in range(3, 11):
+        e = m[f"proposed_q{Q}"]
+        # compared at the newest sample the lag of Q/2 samples dominates the error
+        assert e["rmse_at_newest_mps"] > 1.5 * e["rmse_mps"]
+        assert e["lag_s"] == Q / 2.0
+    # a centred order-2 Savitzky-Golay filter of window Q+1 is the same estimator: equal
+    # errors when each is compared at the time it refers to (epochs differ by Q/2 samples)
+    for Q in (4, 6, 8, 10):
+        assert_allclose(
+            m[f"savgol_p2_w{Q + 1}"]["rmse_mps"], m[f"proposed_q{Q}"]["rmse_mps"], rtol=0.02
+        )
+
+
+def test_full_check_all_phones(gsdc_dir):
+    """All four phones: the proposed estimator at its best Q and at the automatic Q beats the
+    two-point difference; the two-point error agrees with the README's independent table.
+
+    Whether the automatic Q lands near the best Q (RMSE within 10 %) is reported per phone,
+    for the noise module's defaults and for a target picked on the other drive; on these
+    drives it does not in general, so it is checked for consistency here, not asserted.
+    """
+    check = run_gsdc_check(gsdc_dir)
+    json.dumps(check)  # JSON-ready
+    assert check["pairs"] == 4 and check["qs"] == list(range(1, 21))
+    for key, r in check["results"].items():
+        m = r["methods"]
+        assert not r["best_q_at_edge"], key
+        assert r["best_rmse_mps"] == min(m[f"proposed_q{q}"]["rmse_mps"] for q in check["qs"])
+        assert r["best_rmse_mps"] < 0.75 * r["two_point_rmse_mps"], key
+        assert r["auto_rmse_mps"] < r["two_point_rmse_mps"], key
+        bias, sd = README_TWO_POINT[key]
+        assert_allclose(r["two_point_rmse_mps"], np.hypot(sd, bias), rtol=0.05)
+        assert abs(m["two_point"]["bias_mps"] - bias) < 0.02
+        ratio = r["auto_rmse_mps"] / r["best_rmse_mps"]
+        assert r["auto_rmse_ratio_to_best"] == pytest.approx(ratio)
+        assert r["auto_within_10pct_of_best"] == (ratio <= 1.10)
+        cross = r["auto_cross_drive"]
+        assert key.split("/")[0] not in cross["trained_on"]
+        assert cross["within_10pct_of_best"] == (cross["rmse_ratio_to_best"] <= 1.10)
+    s = check["summary"]
+    assert s["proposed_best_beats_two_point"] == s["auto_beats_two_point"] == 4
+
+
+# ----------------------------------------------------------------------- synthetic drive
+
+
+def _sentence(body: str) -> str:
+    c = 0
+    for ch in body:
+        c ^= ord(ch)
+    return f"${body}*{c:02X}"
+
+
+def _coord(value: float, deg_digits: int, pos: str, neg: str) -> str:
+    a = abs(value)
+    d = int(a)
+    return f"{d:0{deg_digits}d}{(a - d) * 60.0:010.7f},{pos if value >= 0 else neg}"
+
+
+def _write_log(path, times, lat, lon):
+    day = datetime(2021, 6, 1, tzinfo=timezone.utc)
+    lines = []
+    for t, la, lo in zip(times, lat, lon, strict=True):
+        stamp = day + timedelta(seconds=float(t))
+        hms = stamp.strftime("%H%M%S") + f".{round(stamp.microsecond / 1e4):02d}"
+        pos = f"{_coord(la, 2, 'N', 'S')},{_coord(lo, 3, 'E', 'W')}"
+        lines.append(_sentence(f"GPGGA,{hms},{pos},1,10,0.9,10.0,M,-30.0,M,,"))
+        lines.append(_sentence(f"GPRMC,{hms},A,{pos},0.0,0.0,{stamp:%d%m%y},,,A"))
+    path.write_text("\n".join(lines) + "\n")
+
+
+def _drive(t):
+    """Accelerating and turning: speed 5 + 0.02 t (m/s) on a circle of radius 4 km."""
+    s = 5.0 * t + 0.01 * t * t
+    ang = s / 4000.0
+    east, north = 4000.0 * np.sin(ang), 4000.0 * (1.0 - np.cos(ang))
+    lat = 37.0 + north / 111_000.0
+    lon = -122.0 + east / (111_000.0 * np.cos(np.radians(37.0)))
+    return lat, lon, 5.0 + 0.02 * t
+
+
+def test_synthetic_drive_alignment_and_gaps(tmp_path):
+    rng = np.random.default_rng(3)
+    drive = tmp_path / "gsdc" / "2021-06-01-SYN"
+    drive.mkdir(parents=True)
+    t_ref = 36000.0 + np.arange(0, 700.0, 0.1)
+    lat, lon, _ = _drive(t_ref - 36000.0)
+    _write_log(drive / "SPAN_Phone_10Hz.nmea", t_ref, lat, lon)
+    t_ph = 36005.0 + np.arange(600.0)
+    t_ph = np.delete(t_ph, [200, 401])  # two 2 s gaps, as in the Pixel 4 logs
+    lat, lon, _ = _drive(t_ph - 36000.0)
+    noise_m = 0.3
+    lat = lat + rng.normal(0, noise_m, lat.size) / 111_000.0
+    lon = lon + rng.normal(0, noise_m, lon.size) / (111_000.0 * np.cos(np.radians(37.0)))
+    _write_log(drive / "Phone_chipset.nmea", t_ph, lat, lon)
+
+    pairs = list_gsdc_pairs(tmp_path / "gsdc")
+    assert [(p[0], p[1]) for p in pairs] == [("2021-06-01-SYN", "Phone")]
+    r = speed_error_study(tmp_path / "gsdc", qs=range(1, 9))["2021-06-01-SYN/Phone"]
+    assert r["n_gaps"] == 2
+    m = r["methods"]
+    # i.i.d. noise of 0.3 m per axis: the two-point speed error is about 0.3*sqrt(2) m/s
+    assert_allclose(m["two_point"]["rmse_mps"], noise_m * np.sqrt(2), rtol=0.15)
+    # at the effective time the remaining error is the noise, which falls as Q grows
+    # (sd of the LS slope: sigma * sqrt(12 / (Q (Q+1) (Q+2))))
+    for Q in (4, 8):
+        expected = noise_m * np.sqrt(12.0 / (Q * (Q + 1) * (Q + 2)))
+        assert_allclose(m[f"proposed_q{Q}"]["rmse_mps"], expected, rtol=0.2)
+        # at the newest sample the lag adds 0.02 m/s^2 * Q/2 s of speed error
+        assert m[f"proposed_q{Q}"]["rmse_at_newest_mps"] > m[f"proposed_q{Q}"]["rmse_mps"]
+        assert_allclose(m[f"proposed_q{Q}"]["bias_mps"], 0.0, atol=0.02)
+        assert_allclose(
+            m[f"proposed_q{Q}"]["rmse_at_newest_mps"] ** 2 - m[f"proposed_q{Q}"]["rmse_mps"] ** 2,
+            (0.02 * Q / 2) ** 2,
+            rtol=0.5,
+            atol=2e-3,
+        )
+
+
+def test_bad_input(tmp_path, gsdc_dir):
+    with pytest.raises(ValueError, match="not a directory"):
+        list_gsdc_pairs(tmp_path / "missing")
+    with pytest.raises(ValueError, match="no '<phone>_chipset.nmea'"):
+        list_gsdc_pairs(tmp_path)
+    with pytest.raises(ValueError, match="qs must be"):
+        speed_error_study(gsdc_dir, qs=[0, 1])
+    with pytest.raises(ValueError, match="savgol_windows must be odd"):
+        speed_error_study(gsdc_dir, savgol_windows=(6,))
+    with pytest.raises(ValueError, match="no drive/phone pair"):
+        speed_error_study(gsdc_dir, phones=["Nokia3310"])
