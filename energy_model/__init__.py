@@ -65,6 +65,31 @@ _EXPORTS = {
     "gauss_markov": "simulation",
     "Reproduction": "reproduce",
     "run_reproduction": "reproduce",
+    # readers: MOTIVES files, generic CSV / GPX / NMEA traces
+    "LabTest": "readers",
+    "read_motives_trip": "readers",
+    "read_motives_lab": "readers",
+    "read_motives_manifest": "readers",
+    "list_motives_trips": "readers",
+    "list_motives_lab": "readers",
+    "CsvColumns": "readers",
+    "read_csv_trace": "readers",
+    "write_csv_trace": "readers",
+    "read_gpx": "readers",
+    "write_gpx": "readers",
+    "read_nmea": "readers",
+    "read_trace": "readers",
+    # acceleration from positions (minimum-variance second-derivative filter)
+    "acceleration_weights": "acceleration",
+    "acceleration_weights_kkt": "acceleration",
+    "acceleration_weights_qp": "acceleration",
+    "acceleration_variance_factor": "acceleration",
+    "acceleration_std": "acceleration",
+    "acceleration_series": "acceleration",
+    # GSDC check: speed error against the SPAN reference
+    "speed_error_study": "gsdc",
+    "run_gsdc_check": "gsdc",
+    "list_gsdc_pairs": "gsdc",
     # trace type
     "Trace": "trace",
 }
