@@ -1491,13 +1491,13 @@ def _plots(result: ScenarioResult, out: Path) -> dict[str, Path]:
             continue
         name = f"sweep_{axis.key.replace('.', '_')}"
         p = out / f"{name}.png"
-        fig.savefig(p, dpi=110)
+        fig.savefig(p, dpi=100)
         plt.close(fig)
         files[name] = p
     fig = _soc_figure(plt, result)
     if fig is not None:
         p = out / "soc_along_route.png"
-        fig.savefig(p, dpi=110)
+        fig.savefig(p, dpi=100)
         plt.close(fig)
         files["soc_along_route"] = p
     return files
@@ -1617,9 +1617,10 @@ def _axis_figure(plt, result: ScenarioResult, axis: SweepAxis, others: list[Swee
     fig.suptitle(f"{result.scenario.name}: sweep of {axis.label}")
     if labels:
         fig.legend(handles, labels, loc="center right", fontsize=8, frameon=False)
-        fig.tight_layout(rect=(0, 0, 0.78, 1))
-    else:
-        fig.tight_layout()
+    # fixed margins: tight_layout costs more than drawing the figure
+    fig.subplots_adjust(
+        left=0.06, right=0.78 if labels else 0.98, bottom=0.08, top=0.88, hspace=0.45, wspace=0.22
+    )
     return fig
 
 
@@ -1682,5 +1683,5 @@ def _soc_figure(plt, result: ScenarioResult):
     ax.set_ylabel("state of charge [%]")
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8)
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.09, right=0.97, bottom=0.11, top=0.86)
     return fig
