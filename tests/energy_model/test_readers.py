@@ -8,6 +8,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from numpy.testing import assert_allclose
 
 from energy_model.readers import (
@@ -448,3 +450,29 @@ def test_gsdc_span_bad_rmc_checksums(gsdc_dir):
     path = gsdc_dir / "2020-06-05-US-MTV-2/SPAN_Pixel4_10Hz.nmea.gz"
     with pytest.raises(ValueError, match="line 2: wrong checksum"):
         read_nmea(path, checksums="strict")
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    steps=st.lists(
+        st.floats(min_value=1e-3, max_value=1e4, allow_nan=False), min_size=1, max_size=30
+    ),
+    lat=st.floats(min_value=-90, max_value=90, allow_nan=False),
+    lon=st.floats(min_value=-180, max_value=180, allow_nan=False),
+    t0=st.floats(min_value=-1e9, max_value=2e9, allow_nan=False),
+)
+def test_csv_round_trip_property(steps, lat, lon, t0):
+    """Any valid trace survives write_csv_trace -> read_trace unchanged (bit for bit)."""
+    t = t0 + np.cumsum(steps)
+    if np.any(np.diff(t) <= 0):  # rounding of huge offsets can merge steps
+        return
+    n = t.size
+    trace = Trace(
+        time_s=t,
+        lat_deg=np.full(n, lat),
+        lon_deg=np.full(n, lon),
+        elevation_m=np.linspace(-10, 10, n),
+        channels={"speed_mps": np.asarray(steps)},
+    )
+    back = read_trace(write_csv_trace(trace).encode())
+    _assert_same_trace(trace, back)
