@@ -113,6 +113,10 @@ class PositionNoise:
         Samples used.
     max_window : int
         Longest line-fit window used [samples].
+    random_walk_se_m2ps : float
+        Standard error of ``random_walk_m2ps`` from its spread over contiguous blocks of the
+        trace (NaN for short traces) [m^2/s]; a rate below three standard errors is reported as
+        0 (not resolved).
     """
 
     sigma_white_m: float
@@ -121,6 +125,7 @@ class PositionNoise:
     dt_s: float
     n_samples: int
     max_window: int
+    random_walk_se_m2ps: float = float("nan")
 
     def velocity_variance(self, Q: int) -> float:
         """Predicted variance of the velocity estimate with queue ``Q`` [(m/s)^2].
@@ -136,6 +141,18 @@ class PositionNoise:
     def sigma_equivalent_m(self) -> float:
         """The i.i.d. std that Algorithm 1 would need to reproduce the two-point variance [m]."""
         return float(np.sqrt(self.velocity_variance(1) * self.dt_s**2 / 2.0))
+
+
+def _fit_parts(x: np.ndarray, ws: np.ndarray, design: np.ndarray):
+    """Non-negative least squares of the mean window RSS on the white and random-walk terms;
+    returns ``(sigma_w^2, q dt)`` (``q dt = 0`` when ``design`` has one column)."""
+    from scipy.optimize import nnls
+
+    rss = np.array([_window_rss(x, int(w)) for w in ws])
+    # relative weighting: each window's equation scaled by its white-noise term
+    scale = 1.0 / (ws - 2.0)
+    coef, _ = nnls(design * scale[:, None], rss * scale)
+    return float(coef[0]), float(coef[1]) if coef.size > 1 else 0.0
 
 
 def estimate_position_noise(positions, dt, *, max_window: int = 12) -> PositionNoise:
@@ -166,15 +183,23 @@ def estimate_position_noise(positions, dt, *, max_window: int = 12) -> PositionN
     wmax = int(min(max_window, n // 3))
     if wmax < 4:
         raise ValueError(f"positions needs at least 12 samples to estimate the noise, got {n}")
-    from scipy.optimize import nnls
-
     ws = np.arange(3, wmax + 1)
-    rss = np.array([_window_rss(x, int(w)) for w in ws])
     design = np.column_stack([ws - 2.0, [_rw_residual_trace(int(w)) for w in ws]])
-    # relative weighting: each window's equation scaled by its white-noise term
-    scale = 1.0 / (ws - 2.0)
-    coef, _ = nnls(design * scale[:, None], rss * scale)
-    var_white, step_var = float(coef[0]), float(coef[1])
+    var_white, step_var = _fit_parts(x, ws, design)
+    # Significance of the slow part: spread of the estimate over contiguous blocks. Under a
+    # strong white part a small random-walk rate is not resolved, and a spurious one would
+    # dominate the predicted variance of long queues; below 3 standard errors it is set to 0
+    # (on i.i.d. noise of 4 m std, 474 samples: a spurious rate in 0.5 % of traces; on
+    # Gauss-Markov errors of Table 5.3 size, the rate is kept in 99-100 % of traces).
+    n_blocks = min(8, n // (3 * wmax))
+    step_se = float("nan")
+    if n_blocks >= 4:
+        size = n // n_blocks
+        blocks = [_fit_parts(x[k * size : (k + 1) * size], ws, design)[1] for k in range(n_blocks)]
+        step_se = float(np.std(blocks, ddof=1) / np.sqrt(n_blocks))
+        if step_var < 3.0 * step_se:
+            step_var = 0.0
+            var_white = _fit_parts(x, ws, design[:, :1])[0]
     t = np.arange(n, dtype=float)
     tc = t - t.mean()
     xc = x - x.mean(axis=0)
@@ -185,13 +210,16 @@ def estimate_position_noise(positions, dt, *, max_window: int = 12) -> PositionN
         sigma_white_m=float(np.sqrt(var_white)),
         random_walk_m2ps=step_var / dt,
         sigma_detrended_m=sigma_det,
+        random_walk_se_m2ps=step_se / dt,
         dt_s=dt,
         n_samples=n,
         max_window=wmax,
     )
 
 
-def auto_queue_size(positions, dt, target_velocity_variance=1.0, *, max_window: int = 12):
+def auto_queue_size(
+    positions, dt, target_velocity_variance=1.0, *, max_window: int = 12, strict: bool = True
+):
     """Choose the queue size from the noise estimated on the trace (Algorithm 1, generalised).
 
     The smallest ``Q`` with ``PositionNoise.velocity_variance(Q) <= target`` (the white part
@@ -207,6 +235,10 @@ def auto_queue_size(positions, dt, target_velocity_variance=1.0, *, max_window: 
         Largest admissible variance of the velocity estimate [(m/s)^2].
     max_window : int
         Longest line-fit window of the noise estimate [samples].
+    strict : bool
+        When no ``Q < n`` meets the target: raise ``ValueError`` (True) or return
+        ``Q = n - 1``, the lowest variance the trace allows (False; check
+        ``noise.velocity_variance(Q)`` against the target).
 
     Returns
     -------
@@ -226,6 +258,8 @@ def auto_queue_size(positions, dt, target_velocity_variance=1.0, *, max_window: 
     for Q in range(1, n):
         if noise.velocity_variance(Q) <= target:
             return Q, noise
+    if not strict:
+        return n - 1, noise
     raise ValueError(
         f"target_velocity_variance={target} cannot be met with {n} samples "
         f"(variance {noise.velocity_variance(n - 1):.3g} (m/s)^2 at Q={n - 1})"

@@ -139,7 +139,7 @@ class Reproduction:
 
 def _process_trial(trial):
     from .gnss import geodetic_to_enu, project_principal, synchronise, trim_stages
-    from .noise import auto_queue_size, estimate_position_noise
+    from .noise import auto_queue_size
     from .velocity import queue_size, two_point_velocity, velocity_series
 
     target = trial.target_speed_mps
@@ -183,8 +183,7 @@ def _process_trial(trial):
 
     mean_std = TABLE_5_3[(trial.terrain, target)][1]
     q_prop = queue_size(mean_std, dt)
-    q_auto, noise = auto_queue_size(s, dt, AUTO_TARGET_VELOCITY_VARIANCE)
-    noise = estimate_position_noise(s, dt)
+    q_auto, noise = auto_queue_size(s, dt, AUTO_TARGET_VELOCITY_VARIANCE, strict=False)
     v_prop = velocity_series(s, dt, q_prop)[q_prop:]
     v_tp = two_point_velocity(s, dt)[1:]
     v_auto = velocity_series(s, dt, q_auto)[q_auto:]
@@ -488,7 +487,7 @@ def run_reproduction(
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         figures["fig_5_6"] = _plot_fit(out / "fig_5_6_fit.png", results, powers, fit)
-        figures["fig_5_8"] = _plot_estimates(out / "fig_5_8_estimates.png", t54)
+        figures["fig_5_8"] = _plot_estimates(out / "fig_5_8_estimates.png", t54, error_model)
     rep = Reproduction(
         seed=int(seed),
         error_model=error_model,
@@ -552,7 +551,7 @@ def _plot_fit(path: Path, results, powers, fit) -> Path:
     return path
 
 
-def _plot_estimates(path: Path, t54) -> Path:
+def _plot_estimates(path: Path, t54, error_model: str) -> Path:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -567,9 +566,11 @@ def _plot_estimates(path: Path, t54) -> Path:
         "electrical",
     ]
     colours = ["tab:blue", "tab:red", "tab:purple", "tab:cyan", "tab:orange", "gold"]
-    fig, ax = plt.subplots(figsize=(9, 4.5), dpi=120)
+    fig, ax = plt.subplots(figsize=(9, 5), dpi=120)
     x = np.arange(len(t54))
     width = 0.8 / len(methods)
+    # axis limit from the electrical truth: estimates far off it are clipped and labelled
+    top = 1.6 * max(row["electrical"]["power_w"] + row["electrical"]["std_w"] for row in t54)
     for k, (mth, col) in enumerate(zip(methods, colours, strict=True)):
         means = [row[mth]["power_w"] for row in t54]
         stds = [row[mth]["std_w"] for row in t54]
@@ -584,14 +585,20 @@ def _plot_estimates(path: Path, t54) -> Path:
             edgecolor="k",
             linewidth=0.3,
         )
+        for xi, m in zip(x - 0.4 + (k + 0.5) * width, means, strict=True):
+            if m > top:
+                ax.text(xi, top * 0.97, f"{m:.3g}", rotation=90, ha="center", va="top", fontsize=6)
     ax.set_xticks(x)
     ax.set_xticklabels([f"{r['terrain'].capitalize()}\n{r['speed_target_mps']:g} m/s" for r in t54])
-    ax.set_ylabel("mean power [W] (bar: mean of 9 trials, whisker: std)")
-    ax.set_title("Power estimate statistics (cf. Fig. 5.8), simulated trials", fontsize=10)
+    ax.set_ylabel("mean power [W] (bar: mean over trials, whisker: std)")
+    ax.set_title(
+        f"Power estimate statistics (cf. Fig. 5.8), simulated trials, GNSS error '{error_model}'",
+        fontsize=10,
+    )
     ax.grid(axis="y", alpha=0.3)
-    ax.legend(fontsize=7, ncol=3, loc="upper left")
-    top = max(row[m]["power_w"] + row[m]["std_w"] for row in t54 for m in methods)
-    ax.set_ylim(0, top * 1.25)
+    ax.legend(fontsize=7, ncol=6, loc="upper center", bbox_to_anchor=(0.5, -0.13), frameon=False)
+    low = min(row[m]["power_w"] for row in t54 for m in methods)
+    ax.set_ylim(max(min(0.0, low), -0.3 * top), top)
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)

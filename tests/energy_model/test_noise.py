@@ -143,3 +143,23 @@ def test_auto_queue_bad_target():
     rng = np.random.default_rng(0)
     with pytest.raises(ValueError, match="target_velocity_variance"):
         auto_queue_size(rng.normal(0, 5.0, 20), 0.2, 1e-6)
+
+
+def test_slow_part_not_invented_under_strong_white_noise():
+    rng = np.random.default_rng(21)
+    n = 474
+    zero = 0
+    for _ in range(60):
+        x = 0.2 * np.arange(n) + rng.normal(0.0, 4.23, n)
+        noise = estimate_position_noise(x, DT)
+        zero += noise.random_walk_m2ps == 0.0
+        assert np.isfinite(noise.random_walk_se_m2ps)
+    assert zero >= 57  # about 0.5 % false detections expected
+
+
+def test_auto_queue_not_strict_returns_longest_queue():
+    rng = np.random.default_rng(0)
+    x = rng.normal(0, 5.0, 20)
+    Q, noise = auto_queue_size(x, DT, 1e-6, strict=False)
+    assert Q == 19
+    assert noise.velocity_variance(Q) > 1e-6
