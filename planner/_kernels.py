@@ -92,6 +92,34 @@ def reverse_dijkstra(in_indptr, in_edges, edge_source, weight, dest, n):
 
 
 @njit(cache=True)
+def reverse_dijkstra_multi(in_indptr, in_edges, edge_source, weight, init, n):
+    """Cost to go to the cheapest of several targets, target ``c`` costing ``init[c]`` on
+    arrival (``inf`` for non-targets): ``min_c dist(v, c) + init[c]``."""
+    m = edge_source.shape[0]
+    dist = init.copy()
+    done = np.zeros(n, dtype=np.bool_)
+    hk = np.empty(m + n + 1)
+    hv = np.empty(m + n + 1, dtype=np.int64)
+    size = 0
+    for v in range(n):
+        if dist[v] < np.inf:
+            size = _heap_push(hk, hv, size, dist[v], v)
+    while size > 0:
+        d, v, size = _heap_pop(hk, hv, size)
+        if done[v]:
+            continue
+        done[v] = True
+        for j in range(in_indptr[v], in_indptr[v + 1]):
+            e = in_edges[j]
+            u = edge_source[e]
+            nd = d + weight[e]
+            if nd < dist[u]:
+                dist[u] = nd
+                size = _heap_push(hk, hv, size, nd, u)
+    return dist
+
+
+@njit(cache=True)
 def reverse_lex_spfa(in_indptr, in_edges, edge_source, edge_target, w1, w2, dest, n, tol):
     """Lexicographic cost to go ``(sum w1, sum w2)`` to ``dest``, ``w1`` possibly negative.
 
@@ -232,6 +260,7 @@ def warm_up() -> None:
     dst = np.array([1], dtype=np.int64)
     w = np.array([1.0])
     d, nxt, _ = reverse_dijkstra(in_indptr, in_edges, src, w, 1, 2)
+    reverse_dijkstra_multi(in_indptr, in_edges, src, w, d, 2)
     reverse_lex_spfa(in_indptr, in_edges, src, dst, w, w, 1, 2, 1e-9)
     tree_requirements(nxt, dst, w, 1, 0.0, 10.0, 2)
     least_start_requirement(src, dst, w, np.zeros(2, dtype=np.bool_), 1, 0.0, 10.0, 2, 4)

@@ -104,16 +104,7 @@ def _charger_table(net: Network, capacity_wh: float) -> list:
 
 
 def _reverse_time(net: Network, tau: np.ndarray, d: int):
-    key = ("rev_time", id(tau), d)
-    cache = net.cache()
-    hit = cache.get(key)
-    if hit is None:
-        hit = K.reverse_dijkstra(net.in_indptr, net.in_edges, net.edge_source, tau, d, net.n_nodes)
-        if len(cache) > 4096:
-            for k in [k for k in cache if isinstance(k, tuple) and k[0] == "rev_time"]:
-                del cache[k]
-        cache[key] = hit
-    return hit
+    return K.reverse_dijkstra(net.in_indptr, net.in_edges, net.edge_source, tau, d, net.n_nodes)
 
 
 def simulate_walk(net: Network, energy_wh, time_s, chargers, battery: Battery, edges, stops):
@@ -304,6 +295,14 @@ class _Search:
             reqT, _, _ = K.tree_requirements(self.nextT, etarget, e, d, smin, cap, net.n_nodes)
         else:
             reqT = None
+        # time to the destination through some charger (a label short of energy beyond its
+        # deferred slack must visit one)
+        init = np.full(net.n_nodes, _INF)
+        for c in net.charger_nodes:
+            init[c] = hT[c]
+        viaT = K.reverse_dijkstra_multi(
+            net.in_indptr, net.in_edges, net.edge_source, tau, init, net.n_nodes
+        )
         # label: [node, t, D, s, u, ud, ua, uy, r, parent, edge, depth, stops]
         L = self.L = []
         alive = []
@@ -329,15 +328,17 @@ class _Search:
 
         def key_of(lab):
             rec = L[lab]
-            w, t, D, s, _u, _r = rec[0], rec[1], rec[2], rec[3], rec[4], rec[8]
-            deficit = smin + hE[w] - s if hE is not None else 0.0
+            w, t, D, s = rec[0], rec[1], rec[2], rec[3]
+            deficit = smin + hE[w] - s
             if deficit > 0.0:
                 lbc = deficit * rate_min
+                go = viaT[w] if deficit > rec[8] else hT[w]
             else:
                 lbc = 0.0
+                go = hT[w]
             if energy_obj:
-                return D + hE[w], t + hT[w] + lbc
-            return t + hT[w] + lbc, 0.0
+                return D + hE[w], t + go + lbc
+            return t + go + lbc, 0.0
 
         def insert(rec):
             w = rec[0]
