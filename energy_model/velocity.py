@@ -404,22 +404,25 @@ def queue_size_loop(sigma_x, dt, target_velocity_variance=1.0, *, max_queue=10**
 def _head_slopes(x: np.ndarray, t: np.ndarray | None, Q: int) -> np.ndarray:
     """Least-squares slopes for samples 1..Q-1 over all samples 0..i (shorter queues).
 
-    ``x`` has shape (n, d); returns shape (Q-1, d) for rows 1..Q-1 (empty when Q == 1).
+    ``x`` has shape (n, d); returns shape (Q-1, d) for rows 1..Q-1 (empty when Q == 1), in
+    position units per time unit (per step when ``t`` is None). O(Q) running sums of the
+    positions and times taken relative to the first sample, which keeps them small::
+
+        slope_i = (S_tx - S_t S_x / m) / (S_tt - S_t^2 / m),   m = i + 1
     """
-    m = Q - 1
     d = x.shape[1]
-    if m <= 0:
+    if Q <= 1:
         return np.empty((0, d))
-    xs = x[:Q] - x[0]  # relative to the first sample: keeps the products small
-    ts = (np.arange(Q, dtype=float) if t is None else t[:Q] - t[0])[:, None]
-    # Lower-triangular window mask: row r (sample i = r+1) uses samples 0..i.
-    i = np.arange(1, Q)[:, None]
-    mask = np.arange(Q)[None, :] <= i  # (Q-1, Q)
-    cnt = i + 1.0
-    tm = (mask * ts[:, 0][None, :]).sum(axis=1, keepdims=True) / cnt  # (Q-1, 1)
-    dtm = np.where(mask, ts[:, 0][None, :] - tm, 0.0)  # (Q-1, Q)
-    den = (dtm * dtm).sum(axis=1, keepdims=True)
-    return (dtm @ xs) / den
+    xs = x[:Q] - x[0]
+    ts = np.arange(Q, dtype=float) if t is None else t[:Q] - t[0]
+    m = np.arange(1, Q + 1, dtype=float)[:, None]
+    s_t = np.cumsum(ts)[:, None]
+    s_tt = np.cumsum(ts * ts)[:, None]
+    s_x = np.cumsum(xs, axis=0)
+    s_tx = np.cumsum(ts[:, None] * xs, axis=0)
+    num = s_tx - s_t * s_x / m
+    den = s_tt - s_t * s_t / m
+    return num[1:] / den[1:]
 
 
 def velocity_series(positions, dt, Q: int) -> np.ndarray:

@@ -373,3 +373,17 @@ def test_property_velocity_series_times_time_scaling(Q, n_extra, scale, shift, s
     assert np.all(np.isfinite(base))
     assert_allclose(velocity_series_times(t * scale, x, Q), base / scale, rtol=1e-8, atol=1e-9)
     assert_allclose(velocity_series_times(t + shift, x, Q), base, rtol=1e-6, atol=1e-6)
+
+
+@pytest.mark.parametrize("irregular", [False, True])
+def test_long_queue_head_is_accurate(irregular):
+    """A long queue (Q = 3000): the running-sum head stays accurate against polyfit."""
+    rng = np.random.default_rng(9)
+    Q, n, dt = 3000, 3200, 0.01
+    t = 5e4 + (np.cumsum(rng.uniform(0.5, 1.5, n)) * dt if irregular else dt * np.arange(n))
+    x = 1e5 + 2.0 * (t - t[0]) + rng.normal(0.0, 1.5, n)
+    v = velocity_series_times(t, x, Q) if irregular else velocity_series(x, dt, Q)
+    for i in (1, 2, 10, 500, 2999, 3000, 3199):
+        lo = max(0, i - Q)
+        ref = np.polyfit(t[lo : i + 1] - t[lo], x[lo : i + 1] - x[lo], 1)[0]
+        assert_allclose(v[i], ref, rtol=1e-7, atol=1e-9, err_msg=f"sample {i}")
