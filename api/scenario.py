@@ -39,7 +39,8 @@ errors. Paths are relative to the scenario file.
     ``capacity_wh``              battery capacity [Wh]
     ``soc_initial``, ``soc_min``  initial SoC, reserve [-]
     ``Kt_scale``                 factor on every terrain's ``Kt`` [-]
-    ``Kt.<terrain>``             ``Kt`` of one terrain [N] (``[sweep.Kt]`` table)
+    ``Kt.<terrain>``             ``Kt`` of one terrain [N] (``[sweep.Kt]`` table; times
+                                 ``Kt_scale`` when both are swept)
     ``charger_power_w``          rated power of every charger [W] (curves scaled alike)
     ``charger_power_scale``      factor on every charger's power [-]
     ``speed_scale``              factor on every edge speed and the cruise speed [-]
@@ -1083,6 +1084,8 @@ class ScenarioResult:
         Where the files were written (None: nothing written).
     files : dict of str to pathlib.Path
         ``"csv"``, ``"json"`` and one entry per PNG plot.
+    networks : dict
+        The loaded networks by their network-axis values (one per distinct value).
     """
 
     scenario: Scenario
@@ -1090,6 +1093,7 @@ class ScenarioResult:
     columns: list[str]
     out_dir: Path | None = None
     files: dict[str, Path] = field(default_factory=dict)
+    networks: dict = field(default_factory=dict, repr=False)
 
     @property
     def feasible_count(self) -> int:
@@ -1282,9 +1286,7 @@ def compute_scenario(scenario: Scenario, progress: bool = True) -> ScenarioResul
     finally:
         if bar is not None:
             bar.close()
-    result = ScenarioResult(scenario=scenario, rows=rows, columns=columns)
-    result._networks = networks  # for the SoC-along-route plot
-    return result
+    return ScenarioResult(scenario=scenario, rows=rows, columns=columns, networks=networks)
 
 
 def _empty_result(reason) -> dict:
@@ -1649,7 +1651,7 @@ def _soc_figure(plt, result: ScenarioResult):
         fixed[a.key] = a.values[counts.index(max(counts))]
     chosen = [r for r in rows if all(r["_params"].get(k) == v for k, v in fixed.items())]
     chosen = chosen[:8]
-    networks = getattr(result, "_networks", {})
+    networks = result.networks
     fig, ax = plt.subplots(figsize=(9, 5))
     drawn = 0
     soc_min = None

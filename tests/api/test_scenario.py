@@ -507,4 +507,65 @@ def test_scenario_network_rebuilt_only_per_network_value(tmp_path):
     s = load_scenario(SCENARIOS / "benchmark_grid.toml")
     s.queries = s.queries[:2]
     res = compute_scenario(s, progress=False)
-    assert len(res._networks) == 3  # one per charger power scale, none per capacity
+    assert len(res.networks) == 3  # one per charger power scale, none per capacity
+
+
+class _Tty:
+    def __init__(self, tty: bool):
+        self.tty = tty
+        self.text = ""
+
+    def isatty(self):
+        return self.tty
+
+    def write(self, s):
+        self.text += s
+
+    def flush(self):
+        pass
+
+
+@pytest.mark.parametrize(
+    ("tty", "progress", "shown"), [(True, True, True), (False, True, False), (True, False, False)]
+)
+def test_progress_bar_on_terminals_only(tmp_path, monkeypatch, tty, progress, shown):
+    s = load_scenario(_write(tmp_path, SCENARIO))
+    err = _Tty(tty)
+    monkeypatch.setattr("sys.stderr", err)
+    res = compute_scenario(s, progress=progress)
+    assert len(res.rows) == 8
+    assert ("/8 " in err.text) is shown
+
+
+def test_vehicle_and_network_axes(tmp_path):
+    """Kt, speed and charger axes change what they should, and only the network axes rebuild."""
+    text = SCENARIO.replace(
+        "[sweep]\nsoc_initial = [0.3, 0.9]\n",
+        "[sweep]\nsoc_initial = [0.3]\nKt_scale = [1.0, 2.0]\nspeed_scale = [1.0, 2.0]\n"
+        "charger_power_w = [10000.0, 40000.0]\nKt = { track = [900.0, 1800.0] }\n",
+    )
+    s = load_scenario(_write(tmp_path, text))
+    res = compute_scenario(s, progress=False)
+    assert len(res.networks) == 4  # speed x charger power
+    rows = [r for r in res.rows if r["query"] == "up" and r["payload_kg"] == 1000.0]
+    assert len(rows) == 16
+
+    def pick(**kw):
+        (r,) = [r for r in rows if all(r[k] == v for k, v in kw.items())]
+        return r
+
+    base = dict(Kt_scale=1.0, speed_scale=1.0, charger_power_w=10000.0)
+    ref = pick(**base, **{"Kt.track": 900.0})
+    assert ref["feasible"] and ref["charging_nodes"] == ["A"]
+    # Kt.track = 1800 N and Kt_scale = 2 on Kt.track = 900 N are the same vehicle
+    a = pick(**dict(base, Kt_scale=2.0), **{"Kt.track": 900.0})
+    b = pick(**base, **{"Kt.track": 1800.0})
+    assert a["energy_wh"] == pytest.approx(b["energy_wh"])
+    assert a["energy_wh"] > ref["energy_wh"]
+    # every edge has a speed: doubling them halves the drive time
+    fast = pick(**dict(base, speed_scale=2.0), **{"Kt.track": 900.0})
+    assert fast["drive_time_s"] == pytest.approx(ref["drive_time_s"] / 2)
+    # a charger four times as strong charges the same energy in a quarter of the time
+    strong = pick(**dict(base, charger_power_w=40000.0), **{"Kt.track": 900.0})
+    assert strong["charged_wh"] == pytest.approx(ref["charged_wh"])
+    assert strong["charge_time_s"] == pytest.approx(ref["charge_time_s"] / 4)
