@@ -499,15 +499,18 @@ def two_point_velocity(positions, dt) -> np.ndarray:
     return velocity_series(positions, dt, 1)
 
 
-def velocity_series_times(time_s, positions, Q: int, *, chunk_size: int = 65536) -> np.ndarray:
+def velocity_series_times(
+    time_s, positions, Q: int, *, chunk_size: int | None = None
+) -> np.ndarray:
     """Velocity as the least-squares slope over the last ``Q+1`` samples at their real times.
 
     For sample ``i >= Q`` the slope of the straight line fitted to ``(t_j, x_j)``,
     ``j = i-Q..i``: ``sum_j (t_j - tbar)(x_j - xbar) / sum_j (t_j - tbar)^2``. On uniform times
     this equals :func:`velocity_series` (Phi is that slope, method.md section 3). Early samples
     are handled as there: sample ``i < Q`` uses samples ``0..i``, sample 0 the value of
-    sample 1. Vectorised over windows (processed in chunks of ``chunk_size`` rows to bound
-    memory); times are centred per window, so absolute epoch times lose no precision.
+    sample 1. Vectorised over windows, processed in blocks of ``chunk_size`` windows to bound
+    memory (by default about 4 million window elements, some 32 MB, per block); times are
+    centred per window, so absolute epoch times lose no precision.
 
     Parameters
     ----------
@@ -517,8 +520,8 @@ def velocity_series_times(time_s, positions, Q: int, *, chunk_size: int = 65536)
         Positions, shape ``(n,)`` or ``(n, d)`` [m].
     Q : int
         Queue size [-].
-    chunk_size : int
-        Rows per vectorised block [-].
+    chunk_size : int, optional
+        Windows per vectorised block [-].
 
     Returns
     -------
@@ -537,7 +540,10 @@ def velocity_series_times(time_s, positions, Q: int, *, chunk_size: int = 65536)
 
     tw = sliding_window_view(t, Q + 1)  # (n-Q, Q+1), oldest first within a window
     xw = sliding_window_view(X, Q + 1, axis=0)  # (n-Q, d, Q+1)
-    step = max(1, int(chunk_size))
+    if chunk_size is None:
+        step = max(1, (1 << 22) // ((Q + 1) * d))
+    else:
+        step = max(1, int(chunk_size))
     for start in range(0, n - Q, step):
         stop = min(n - Q, start + step)
         tt = tw[start:stop] - tw[start:stop, -1:]  # relative to the newest sample
