@@ -24,6 +24,11 @@ Method
    * ``auto``: ``velocity_series`` at the queue chosen by
      :func:`energy_model.noise.auto_queue_size` from the phone positions alone (longest
      gap-free segment; target velocity variance and noise window as given);
+   * ``auto_doppler``: ``velocity_series`` at the Q of ``qs`` whose speed is closest (RMS)
+     to the phone's own RMC speed over ground (a Doppler measurement, independent of the
+     positions) at the estimate's effective time: an automatic choice from the phone log
+     alone, which trades noise against lag as the error against the truth does, provided the
+     Doppler error is independent of the position error;
    * ``phone_rmc_speed``: the phone's own RMC speed over ground (Doppler), for context.
 
 4. **Time alignment.** Times are UTC from the logs (the README finds the phone stamps within
@@ -230,6 +235,24 @@ def _study_pair(
         results[name] = stats
     results["auto"]["q"] = int(q_auto)
 
+    # Automatic Q from the phone log alone, referenced to its own Doppler speed: the Q whose
+    # speed is closest (RMS) to the RMC speed over ground at the estimate's effective time.
+    q_doppler = None
+    if "speed_mps" in phone.channels:
+        rmc = phone.channels["speed_mps"]
+        gap = {}
+        for q in qs:
+            speed = methods[f"proposed_q{q}"][0]
+            te = t[common] - q * dt / 2.0
+            diff = speed[common] - np.interp(te, t, rmc)
+            gap[q] = float(np.sqrt(np.mean(diff * diff)))
+        q_doppler = min(qs, key=lambda q: gap[q])
+        results["auto_doppler"] = {
+            **results[f"proposed_q{q_doppler}"],
+            "q": int(q_doppler),
+            "rms_difference_to_doppler_mps": gap[q_doppler],
+        }
+
     best_q = min(qs, key=lambda q: results[f"proposed_q{q}"]["rmse_mps"])
     best = results[f"proposed_q{best_q}"]["rmse_mps"]
     sg_names = [k for k in results if k.startswith("savgol_")]
@@ -273,6 +296,15 @@ def _study_pair(
         "auto_q": int(q_auto),
         "auto_rmse_ratio_to_best": results["auto"]["rmse_mps"] / best,
         "auto_within_10pct_of_best": bool(results["auto"]["rmse_mps"] <= 1.10 * best),
+        "auto_doppler_q": q_doppler,
+        "auto_doppler_rmse_ratio_to_best": (
+            results["auto_doppler"]["rmse_mps"] / best if q_doppler is not None else None
+        ),
+        "auto_doppler_within_10pct_of_best": (
+            bool(results["auto_doppler"]["rmse_mps"] <= 1.10 * best)
+            if q_doppler is not None
+            else None
+        ),
         "noise": {
             "sigma_white_m": float(noise.sigma_white_m),
             "random_walk_m2ps": float(noise.random_walk_m2ps),
@@ -414,6 +446,7 @@ def run_gsdc_check(data_dir, **kwargs) -> dict:
         ``{"pairs": N, "qs": [...], "results": {"<drive>/<phone>": {"best_q",
         "best_q_at_edge", "best_rmse_mps", "two_point_rmse_mps", "auto_q", "auto_rmse_mps",
         "auto_rmse_ratio_to_best", "auto_within_10pct_of_best", "auto_cross_drive": {...},
+        "auto_doppler_q", "auto_doppler_rmse_ratio_to_best", "auto_doppler_within_10pct_of_best",
         "best_savgol", "best_savgol_rmse_mps", "phone_rmc_rmse_mps", "n_scored",
         "methods": {name: {"rmse_mps", "bias_mps", "n"}}}}, "summary": {...},
         "study": <the full speed_error_study dict>}``; only str, int, float, bool, None.
@@ -435,6 +468,9 @@ def run_gsdc_check(data_dir, **kwargs) -> dict:
             "auto_rmse_ratio_to_best": r["auto_rmse_ratio_to_best"],
             "auto_within_10pct_of_best": r["auto_within_10pct_of_best"],
             "auto_cross_drive": cross[key],
+            "auto_doppler_q": r["auto_doppler_q"],
+            "auto_doppler_rmse_ratio_to_best": r["auto_doppler_rmse_ratio_to_best"],
+            "auto_doppler_within_10pct_of_best": r["auto_doppler_within_10pct_of_best"],
             "best_savgol": r["best_savgol"],
             "best_savgol_rmse_mps": m[r["best_savgol"]]["rmse_mps"] if r["best_savgol"] else None,
             "phone_rmc_rmse_mps": m.get("phone_rmc_speed", {}).get("rmse_mps"),
@@ -457,6 +493,9 @@ def run_gsdc_check(data_dir, **kwargs) -> dict:
         "auto_cross_drive_within_10pct_of_best": sum(
             bool(r["auto_cross_drive"] and r["auto_cross_drive"]["within_10pct_of_best"])
             for r in results.values()
+        ),
+        "auto_doppler_within_10pct_of_best": sum(
+            bool(r["auto_doppler_within_10pct_of_best"]) for r in results.values()
         ),
         "auto_cross_drive_available": sum(
             r["auto_cross_drive"] is not None for r in results.values()

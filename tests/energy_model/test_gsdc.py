@@ -56,6 +56,37 @@ def test_one_drive_proposed_beats_two_point(one_drive):
     assert m["proposed_q1"]["rmse_mps"] == pytest.approx(two, rel=1e-12)
 
 
+def test_one_drive_doppler_auto_q_lands_near_best(one_drive, gsdc_dir):
+    """The automatic Q referenced to the phone's own Doppler speed: within 10 % of the best
+    Q's RMSE; and it is computed from the phone log alone (recomputed here without the
+    reference, on a simpler epoch set: all full-queue epochs of the gap-free segments)."""
+    m = one_drive["methods"]
+    best = one_drive["best_rmse_mps"]
+    q = one_drive["auto_doppler_q"]
+    assert m["auto_doppler"]["q"] == q
+    assert m["auto_doppler"]["rmse_mps"] <= 1.10 * best
+    assert one_drive["auto_doppler_within_10pct_of_best"]
+
+    from energy_model.gnss import geodetic_to_enu
+    from energy_model.readers import read_nmea
+    from energy_model.velocity import velocity_series
+
+    phone = read_nmea(gsdc_dir / MTV1 / "Pixel4_chipset.nmea.gz")
+    e, n, _ = geodetic_to_enu(phone.lat_deg, phone.lon_deg)
+    pos = np.column_stack([e, n])
+    cuts = np.flatnonzero(np.diff(phone.time_s) > 1.5) + 1
+    gaps = {}
+    for Q in range(1, 11):
+        diffs = []
+        for seg in np.split(np.arange(len(phone)), cuts):
+            v = velocity_series(pos[seg], 1.0, Q)[Q:]
+            t_eff = phone.time_s[seg][Q:] - Q / 2.0
+            rmc = np.interp(t_eff, phone.time_s, phone.channels["speed_mps"])
+            diffs.append(np.hypot(v[:, 0], v[:, 1]) - rmc)
+        gaps[Q] = np.sqrt(np.mean(np.concatenate(diffs) ** 2))
+    assert min(gaps, key=gaps.get) == q
+
+
 def test_one_drive_alignment(one_drive):
     m = one_drive["methods"]
     for Q in range(3, 11):
@@ -75,9 +106,10 @@ def test_full_check_all_phones(gsdc_dir):
     """All four phones: the proposed estimator at its best Q and at the automatic Q beats the
     two-point difference; the two-point error agrees with the README's independent table.
 
-    Whether the automatic Q lands near the best Q (RMSE within 10 %) is reported per phone,
-    for the noise module's defaults and for a target picked on the other drive; on these
-    drives it does not in general, so it is checked for consistency here, not asserted.
+    The Doppler-referenced automatic Q lands within 10 % of the best RMSE on every phone.
+    Whether the noise-based automatic Q (auto_queue_size) does is reported per phone, for the
+    noise module's defaults and for a target picked on the other drive; on these drives it
+    does not in general, so it is checked for consistency here, not asserted.
     """
     check = run_gsdc_check(gsdc_dir)
     json.dumps(check)  # JSON-ready
@@ -94,11 +126,13 @@ def test_full_check_all_phones(gsdc_dir):
         ratio = r["auto_rmse_mps"] / r["best_rmse_mps"]
         assert r["auto_rmse_ratio_to_best"] == pytest.approx(ratio)
         assert r["auto_within_10pct_of_best"] == (ratio <= 1.10)
+        assert r["auto_doppler_within_10pct_of_best"], key
         cross = r["auto_cross_drive"]
         assert key.split("/")[0] not in cross["trained_on"]
         assert cross["within_10pct_of_best"] == (cross["rmse_ratio_to_best"] <= 1.10)
     s = check["summary"]
     assert s["proposed_best_beats_two_point"] == s["auto_beats_two_point"] == 4
+    assert s["auto_doppler_within_10pct_of_best"] == 4
 
 
 # ----------------------------------------------------------------------- synthetic drive
