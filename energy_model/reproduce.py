@@ -114,6 +114,7 @@ class Reproduction:
     summary: dict
     figures: dict
     queue_study: dict
+    trials: list = field(default_factory=list)
 
     def to_dict(self) -> dict:
         """Plain JSON-serialisable dict."""
@@ -123,6 +124,7 @@ class Reproduction:
             "tables": self.tables,
             "summary": self.summary,
             "queue_study": self.queue_study,
+            "trials": self.trials,
             "figures": {k: str(v) for k, v in self.figures.items()},
         }
 
@@ -488,6 +490,21 @@ def run_reproduction(
         out.mkdir(parents=True, exist_ok=True)
         figures["fig_5_6"] = _plot_fit(out / "fig_5_6_fit.png", results, powers, fit)
         figures["fig_5_8"] = _plot_estimates(out / "fig_5_8_estimates.png", t54, error_model)
+    per_trial = [
+        {
+            "terrain": r.terrain,
+            "speed_target_mps": r.target_speed_mps,
+            "index": r.index,
+            "mean_speed_mps": r.mean_speed_mps,
+            "distance_m": r.distance_m,
+            "q_proposed": r.q_proposed,
+            "q_auto": r.q_auto,
+            "sigma_white_m": r.sigma_white_m,
+            "random_walk_m2ps": r.random_walk_m2ps,
+            "power_w": p,
+        }
+        for r, p in zip(results, powers, strict=True)
+    ]
     rep = Reproduction(
         seed=int(seed),
         error_model=error_model,
@@ -495,6 +512,7 @@ def run_reproduction(
         summary=summary,
         figures=figures,
         queue_study=study,
+        trials=per_trial,
     )
     if out_dir is not None:
         path = Path(out_dir) / "reproduction.json"
@@ -654,11 +672,13 @@ def format_reproduction(rep: Reproduction) -> str:
             f"  Kt[{t:7}] = {kt:.3f} N  95% CI [{c[0]:.3f}, {c[1]:.3f}]"
             f"   (truth {tr[0]:.3f} at 0.4 m/s, {tr[1]:.3f} at 1 m/s)"
         )
-    lines.append(f"  fit RMSE over trials: {p['rmse_w']:.2f} W; {p['fit']}")
+    lines.append(f"  fit RMSE over trials: {p['rmse_w']:.2f} W")
+    lines.append(f"  fit: {p['fit']}")
     lines.append("")
     lines.append(
-        "Table 5.3  GNSS error along the motion vs the reference (ours | thesis), "
-        "noise from the trace (Q auto: target 0.01 (m/s)^2; Q alg.1: Table 5.3 std, target 1)"
+        "Table 5.3  GNSS error along the motion vs the reference (ours | thesis), noise from the\n"
+        "           trace, queue sizes (Q alg.1: Table 5.3 std, target 1 (m/s)^2, as the thesis;\n"
+        f"           Q auto: trace noise, target {AUTO_TARGET_VELOCITY_VARIANCE} (m/s)^2)"
     )
     lines.append(
         f"{'terrain':8} {'v*':>4} {'mean [m]':>9} {'std [m]':>8} | {'mean':>5} {'std':>5}"
