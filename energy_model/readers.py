@@ -7,7 +7,15 @@ Sources
 -------
 A ``source`` argument may be a path (``str`` or ``os.PathLike``), raw ``bytes``, or a text
 or binary file-like object (an uploaded file). Gzip-compressed input is recognised by its
-magic bytes, whatever the file name.
+magic bytes, whatever the file name. A ``str`` is always a path: pass document text as
+``bytes`` or ``io.StringIO``.
+
+Times
+-----
+MOTIVES files: ``t_s`` from 0. CSV: as the column mapping says (seconds as written, or
+ISO-8601 / epoch converted to Unix seconds). GPX and NMEA: Unix seconds, UTC (an NMEA log
+without any RMC date counts from midnight of its first day). Absolute Unix times near
+``1.6e9`` s keep a resolution of about 0.2 us in float64.
 
 Repeated samples
 ----------------
