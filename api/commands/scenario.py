@@ -33,7 +33,7 @@ def add_arguments(parser) -> None:
         "--out",
         metavar="DIR",
         default=None,
-        help="output directory (default: <scenario name>_results in the current directory)",
+        help="output directory (default: <file stem>_results in the current directory)",
     )
     run.add_argument("--quiet", action="store_true", help="no progress bar, no table")
     run.add_argument(

@@ -188,3 +188,18 @@ def test_scenario_cli_json_and_errors(tmp_path, capsys):
     err = capsys.readouterr().err
     line = next(i for i, s in enumerate(scen.read_text().splitlines(), 1) if "'x'" in s)
     assert err.startswith(f"evplan scenario: error: s.toml:{line}: sweep.soc_initial: ")
+
+
+def test_bundled_route_example(capsys):
+    from planner import load_network, plan
+
+    scen = Path(__file__).resolve().parents[2] / "scenarios"
+    assert main(["route", str(scen / "mine_route.json"), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    q = json.loads((scen / "mine_route.json").read_text())
+    q.pop("network")
+    expected = plan(q, network=load_network(scen / "mine_network.json")).model_dump()
+    assert out == json.loads(json.dumps(expected))
+    # loaded out of the pit from 25 % SoC (reserve 20 %): a top-up at the pit charger
+    assert out["feasible"] and [s["node"] for s in out["charging_stops"]] == ["pit"]
+    assert out["path"][0] == "pit" and out["path"][-1] == "crusher"
