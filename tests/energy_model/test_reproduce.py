@@ -4,6 +4,7 @@ figures, JSON and the ``evplan reproduce`` command."""
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -118,17 +119,31 @@ def test_figures_and_json_written(rep):
     )
 
 
-def test_cli_json_is_deterministic_and_text_is_readable(tmp_path, capsys):
-    assert main(["reproduce", "--seed", "4", "--trials", "2", "--json"]) == 0
-    first = json.loads(capsys.readouterr().out)
-    assert main(["reproduce", "--seed", "4", "--trials", "2", "--out", str(tmp_path)]) == 0
-    text = capsys.readouterr().out
-    for word in ("Table 5.1", "Table 5.2", "Table 5.4", "Table 5.5", "fig_5_6_fit.png"):
+def test_cli_json_matches_the_files_and_text_is_readable(rep, tmp_path, capsys):
+    assert (
+        main(["reproduce", "--seed", "4", "--trials", "2", "--json", "--out", str(tmp_path)]) == 0
+    )
+    printed = json.loads(capsys.readouterr().out)
+    saved = json.loads((tmp_path / "reproduction.json").read_text())
+    assert printed["tables"] == saved["tables"]
+    assert printed["seed"] == 4 and len(printed["tables"]["5.4"]) == 6
+    assert len(printed["trials"]) == 12
+    for key in ("fig_5_6", "fig_5_8"):
+        assert Path(printed["figures"][key]).parent == tmp_path
+        assert Path(printed["figures"][key]).exists()
+    text = rep[0].format_text()
+    for word in (
+        "Table 5.1",
+        "Table 5.2",
+        "Table 5.3",
+        "Table 5.4",
+        "Table 5.5",
+        "fig_5_6_fit.png",
+    ):
         assert word in text
-    assert (tmp_path / "fig_5_8_estimates.png").exists()
-    second = json.loads((tmp_path / "reproduction.json").read_text())
-    assert first["tables"] == second["tables"]
-    assert first["seed"] == 4 and len(first["tables"]["5.4"]) == 6
+    # the numbers printed are the table's
+    row = rep[0].tables["5.4"][0]
+    assert f"{row['gnss_proposed']['power_w']:9.2f}" in text
 
 
 def test_cli_bad_input(capsys):
