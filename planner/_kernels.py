@@ -215,7 +215,10 @@ def tree_requirements(next_edge, edge_target, e, dest, smin, cap, n):
             if r > cap:
                 req[u] = np.inf
             else:
-                req[u] = max(smin, r + e[ed])
+                # rounded up a little so that a float re-simulation never lands below smin
+                q = r + e[ed]
+                q += 1e-12 * (abs(r) + abs(e[ed]) + 1.0)
+                req[u] = max(smin, q)
             top[u] = e[ed] + min(cap, top[w])
             tot[u] = tot[w] + e[ed]
             state[u] = 1

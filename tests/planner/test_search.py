@@ -9,7 +9,7 @@ import pytest
 from numpy.testing import assert_allclose
 from scipy.optimize import linprog
 
-from planner import load_network, plan
+from planner import NetworkFormatError, UnknownNode, UnknownTerrain, load_network, plan
 from planner.energy import charge_time_s, edge_energy_wh, edge_time_s
 
 VEHICLE = {
@@ -258,3 +258,221 @@ def test_extra_start_energy_is_the_least_that_would_do(seed):
     less = dict(battery, soc_initial=battery["soc_initial"] + (extra - 1e-4 * C) / C)
     if less["soc_initial"] <= 1.0:
         assert not plan(dict(q, battery=less), network=net).feasible
+
+
+# ----------------------------------------------------------------------------- hand-checked
+def line_net(elev, chargers=(), back=False, extra_edges=()):
+    nodes = [
+        {"id": f"v{i}", "x_m": 1000.0 * i, "y_m": 0.0, "elevation_m": z} for i, z in enumerate(elev)
+    ]
+    edges = [
+        {"source": f"v{i}", "target": f"v{i + 1}", "terrain": "road", "speed_mps": 10.0}
+        for i in range(len(elev) - 1)
+    ]
+    if back:
+        edges += [
+            {"source": f"v{i + 1}", "target": f"v{i}", "terrain": "road", "speed_mps": 10.0}
+            for i in range(len(elev) - 1)
+        ]
+    edges += list(extra_edges)
+    return load_network({"nodes": nodes, "edges": edges, "chargers": list(chargers)})
+
+
+def query(o, d, battery, objective="time"):
+    return {
+        "vehicle": VEHICLE,
+        "battery": battery,
+        "origin": o,
+        "destination": d,
+        "objective": objective,
+    }
+
+
+def test_charge_just_enough_at_one_stop():
+    net = line_net([0, 0, 0], chargers=[{"node": "v1", "power_w": 10000.0}])
+    e = edge_energy_wh(net, VEHICLE)
+    C = float(e[0] + e[1])
+    bat = {"capacity_wh": C, "soc_initial": 0.9, "soc_min": 0.1, "soc_max": 0.95}
+    s1 = 0.9 * C - e[0]
+    need = 0.1 * C + e[1] - s1  # exactly enough to arrive at the reserve
+    assert need > 0
+    ans = plan(query("v0", "v2", bat), network=net)
+    assert ans.feasible and ans.path == ["v0", "v1", "v2"]
+    (stop,) = ans.charging_stops
+    assert stop.node == "v1"
+    assert_allclose(stop.energy_wh, need, rtol=1e-6)
+    assert_allclose(stop.duration_s, need * 3600 / 10000.0, rtol=1e-6)
+    assert_allclose(ans.soc_final, 0.1, rtol=1e-6)
+    assert ans.soc_final >= 0.1
+    assert_allclose(ans.total_time_s, 200.0 + need * 0.36, rtol=1e-6)
+    # energy drawn is the edges' energy: nothing lost at the cap
+    assert_allclose(ans.energy_wh, e[0] + e[1], rtol=1e-9)
+
+
+def test_fill_the_fast_charger_then_top_up_at_the_slow_one():
+    # fast at v1, slow at v2; the trip v1 -> v4 needs more than one full window
+    net = line_net(
+        [0] * 5, chargers=[{"node": "v1", "power_w": 50000.0}, {"node": "v2", "power_w": 3000.0}]
+    )
+    e = edge_energy_wh(net, VEHICLE)
+    C = 2.2 * float(e[0])
+    bat = {"capacity_wh": C, "soc_initial": 1.0, "soc_min": 0.0, "soc_max": 1.0}
+    ans = plan(query("v0", "v4", bat), network=net)
+    assert ans.feasible
+    fast, slow = ans.charging_stops
+    assert_allclose(fast.soc_departure, 1.0, rtol=1e-9)  # fast one filled
+    # slow one gives exactly the rest: arrive at v4 empty
+    assert_allclose(ans.soc_final, 0.0, atol=1e-6)
+    lp = fixed_walk_lp(
+        [0, 1, 2, 3],
+        ["v0", "v1", "v2", "v3", "v4"],
+        e,
+        edge_time_s(net, VEHICLE),
+        {"v1": 50000.0, "v2": 3000.0},
+        bat,
+        "time",
+    )
+    assert_allclose(ans.total_time_s, lp[1], rtol=1e-9)
+
+
+def test_regeneration_above_the_cap_is_lost():
+    net = line_net([200.0, 0.0])
+    e = edge_energy_wh(net, VEHICLE)
+    assert e[0] < 0
+    C = 1000.0
+    start = 0.95 + 0.5 * e[0] / C  # headroom of half the regenerated energy
+    bat = {"capacity_wh": C, "soc_initial": start, "soc_min": 0.1, "soc_max": 0.95}
+    ans = plan(query("v0", "v1", bat, "energy"), network=net)
+    assert_allclose(ans.soc_final, 0.95)
+    assert_allclose(ans.energy_wh, start * C - 0.95 * C)  # only the headroom counts
+    assert ans.energy_wh > e[0]
+
+
+def test_reserve_holds_at_arrival():
+    net = line_net([0, 0])
+    e = edge_energy_wh(net, VEHICLE)
+    C = 1000.0
+    ok = (0.2 * C + e[0]) / C + 1e-12
+    bat = {"capacity_wh": C, "soc_initial": ok, "soc_min": 0.2, "soc_max": 1.0}
+    ans = plan(query("v0", "v1", bat), network=net)
+    assert ans.feasible and ans.soc_final >= 0.2
+    short = dict(bat, soc_initial=ok - 0.01)
+    ans = plan(query("v0", "v1", short), network=net)
+    assert not ans.feasible and ans.unreachable is False
+    assert_allclose(ans.extra_start_energy_wh, 0.01 * C, rtol=1e-6)
+
+
+def test_detour_to_a_charger_and_back():
+    # o=v0 -> d=v1 is long; a charger on a spur v0 <-> c
+    nodes_extra = [
+        {"source": "v0", "target": "c", "terrain": "road", "speed_mps": 10.0},
+        {"source": "c", "target": "v0", "terrain": "road", "speed_mps": 10.0},
+    ]
+    net = load_network(
+        {
+            "nodes": [
+                {"id": "v0", "x_m": 0.0, "y_m": 0.0},
+                {"id": "v1", "x_m": 6000.0, "y_m": 0.0},
+                {"id": "c", "x_m": 0.0, "y_m": 300.0},
+            ],
+            "edges": [{"source": "v0", "target": "v1", "terrain": "road", "speed_mps": 10.0}]
+            + nodes_extra,
+            "chargers": [{"node": "c", "power_w": 20000.0}],
+        }
+    )
+    e = edge_energy_wh(net, VEHICLE)
+    k = net.edge_index[("v0", "v1")]
+    C = 1.5 * float(e[k])
+    bat = {"capacity_wh": C, "soc_initial": 0.6, "soc_min": 0.05, "soc_max": 1.0}
+    ans = plan(query("v0", "v1", bat), network=net)
+    assert ans.feasible
+    assert ans.path == ["v0", "c", "v0", "v1"]
+    assert [s.node for s in ans.charging_stops] == ["c"]
+    assert_allclose(ans.soc_final, 0.05, rtol=1e-6)
+
+
+def test_curved_charger_single_stop_is_exact():
+    curve = [[0.0, 20000.0], [0.5, 20000.0], [1.0, 2000.0]]
+    net = line_net([0, 0, 0], chargers=[{"node": "v1", "power_w": 20000.0, "curve": curve}])
+    e = edge_energy_wh(net, VEHICLE)
+    C = 1.2 * float(e[1]) + 50.0
+    bat = {
+        "capacity_wh": C,
+        "soc_initial": min(1.0, (e[0] + 10.0) / C),
+        "soc_min": 0.0,
+        "soc_max": 1.0,
+    }
+    ans = plan(query("v0", "v2", bat), network=net)
+    (stop,) = ans.charging_stops
+    arrive = bat["soc_initial"] * C - e[0]
+    assert_allclose(stop.soc_arrival * C, arrive, rtol=1e-9)
+    assert_allclose(stop.soc_departure * C, e[1], rtol=1e-6)
+    assert_allclose(
+        stop.duration_s, charge_time_s(20000.0, curve, C, arrive / C, e[1] / C), rtol=1e-6
+    )
+    assert stop.duration_s > (e[1] - arrive) * 3600 / 20000.0  # the curve's taper counts
+
+
+def test_time_and_energy_objectives_differ_on_a_hill():
+    # fast road over a hill versus a slow flat track around it
+    net = load_network(
+        {
+            "nodes": [
+                {"id": "a", "x_m": 0.0, "y_m": 0.0},
+                {"id": "top", "x_m": 1000.0, "y_m": 0.0, "elevation_m": 60.0},
+                {"id": "b", "x_m": 2000.0, "y_m": 0.0},
+                {"id": "side", "x_m": 1000.0, "y_m": 800.0},
+            ],
+            "edges": [
+                {"source": "a", "target": "top", "terrain": "road", "speed_mps": 20.0},
+                {"source": "top", "target": "b", "terrain": "road", "speed_mps": 20.0},
+                {"source": "a", "target": "side", "terrain": "road", "speed_mps": 8.0},
+                {"source": "side", "target": "b", "terrain": "road", "speed_mps": 8.0},
+            ],
+        }
+    )
+    bat = {"capacity_wh": 10000.0, "soc_initial": 0.9, "soc_min": 0.1, "soc_max": 1.0}
+    t = plan(query("a", "b", bat, "time"), network=net)
+    en = plan(query("a", "b", bat, "energy"), network=net)
+    assert t.path == ["a", "top", "b"] and en.path == ["a", "side", "b"]
+    assert t.total_time_s < en.total_time_s and en.energy_wh < t.energy_wh
+
+
+def test_errors_and_unreachable():
+    net = line_net([0, 0, 0])
+    bat = {"capacity_wh": 1000.0, "soc_initial": 0.9}
+    with pytest.raises(UnknownNode) as info:
+        plan(query("v0", "nope", bat), network=net)
+    assert info.value.field == "destination"
+    with pytest.raises(NetworkFormatError) as info:
+        plan(dict(query("v0", "v2", bat), objective="fastest"), network=net)
+    assert info.value.field == "objective"
+    with pytest.raises(NetworkFormatError, match="battery"):
+        plan({"vehicle": VEHICLE, "origin": "v0", "destination": "v2"}, network=net)
+    with pytest.raises(UnknownTerrain):
+        plan(dict(query("v0", "v2", bat), vehicle=dict(VEHICLE, Kt={"x": 1.0})), network=net)
+    ans = plan(query("v2", "v0", bat), network=net)
+    assert not ans.feasible and ans.unreachable and "unreachable" in ans.reason
+    # network inline, vehicle carrying its battery
+    inline = {
+        "network": {
+            "nodes": [{"id": "p", "x_m": 0, "y_m": 0}, {"id": "q", "x_m": 100, "y_m": 0}],
+            "edges": [{"source": "p", "target": "q", "terrain": "road"}],
+        },
+        "vehicle": dict(VEHICLE, battery=bat),
+        "origin": "p",
+        "destination": "q",
+    }
+    ans = plan(inline)
+    assert ans.feasible and ans.path == ["p", "q"]
+    assert set(ans.model_dump()) >= {
+        "feasible",
+        "path",
+        "charging_stops",
+        "energy_wh",
+        "drive_time_s",
+        "charge_time_s",
+        "total_time_s",
+        "soc_final",
+        "reason",
+    }
