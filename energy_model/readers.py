@@ -124,17 +124,28 @@ def _stem(path: Path) -> str:
     return name
 
 
+def _csv_rows(text: str, label: str, delimiter: str = ",") -> list[tuple[int, list[str]]]:
+    """All rows of a CSV text with their line numbers; malformed CSV is a ValueError."""
+    reader = csv.reader(io.StringIO(text, newline=""), delimiter=delimiter)
+    out = []
+    try:
+        for row in reader:
+            out.append((reader.line_num, row))
+    except csv.Error as exc:
+        raise ValueError(f"{label}: line {reader.line_num + 1}: malformed CSV ({exc})") from None
+    return out
+
+
 def _numeric_table(text: str, required: tuple[str, ...], label: str) -> dict[str, np.ndarray]:
     """Parse a headed numeric CSV into float columns; errors name the column and line."""
-    reader = csv.reader(io.StringIO(text))
-    try:
-        header = [h.strip() for h in next(reader)]
-    except StopIteration:
-        raise ValueError(f"{label}: empty file (no header row)") from None
+    all_rows = _csv_rows(text, label)
+    if not all_rows:
+        raise ValueError(f"{label}: empty file (no header row)")
+    header = [h.strip() for h in all_rows[0][1]]
     missing = [c for c in required if c not in header]
     if missing:
         raise ValueError(f"{label}: missing column(s) {missing}; header is {header}")
-    rows = [r for r in reader if r]
+    rows = [r for _, r in all_rows[1:] if r]
     if not rows:
         raise ValueError(f"{label}: no data rows")
     ncol = len(header)
@@ -374,15 +385,21 @@ def read_motives_manifest(path) -> dict[str, dict]:
     if isinstance(path, (str, os.PathLike)) and Path(path).is_dir():
         path = Path(path) / "manifest.csv"
     label = _source_label(path)
-    reader = csv.DictReader(io.StringIO(_read_source_text(path)))
-    if reader.fieldnames is None or "id" not in reader.fieldnames:
+    all_rows = _csv_rows(_read_source_text(path), label)
+    if not all_rows or "id" not in [h.strip() for h in all_rows[0][1]]:
         raise ValueError(f"{label}: manifest has no 'id' column")
+    header = [h.strip() for h in all_rows[0][1]]
     out: dict[str, dict] = {}
-    for lineno, row in enumerate(reader, start=2):
-        if None in row:
-            raise ValueError(f"{label}: line {lineno} has more fields than the header")
+    for lineno, values in all_rows[1:]:
+        if not values:
+            continue
+        if len(values) != len(header):
+            raise ValueError(
+                f"{label}: line {lineno} has {len(values)} fields, expected {len(header)}"
+            )
         rec = {
-            k: ((v or None) if k in _MANIFEST_TEXT else _manifest_value(v)) for k, v in row.items()
+            k: ((v or None) if k in _MANIFEST_TEXT else _manifest_value(v))
+            for k, v in zip(header, values, strict=True)
         }
         rid = rec["id"]
         if not rid:
@@ -582,14 +599,13 @@ def read_csv_trace(
         raise ValueError(f"columns must be a CsvColumns, got {type(columns).__name__}")
     _check_duplicates_arg(duplicates)
     label = _source_label(source)
-    reader = csv.reader(io.StringIO(_read_source_text(source)), delimiter=cols.delimiter)
-    try:
-        header = [h.strip() for h in next(reader)]
-    except StopIteration:
-        raise ValueError(f"{label}: empty file (no header row)") from None
+    all_rows = _csv_rows(_read_source_text(source), label, cols.delimiter)
+    if not all_rows:
+        raise ValueError(f"{label}: empty file (no header row)")
+    header = [h.strip() for h in all_rows[0][1]]
     lines: list[int] = []
     rows: list[list[str]] = []
-    for lineno, r in enumerate(reader, start=2):
+    for lineno, r in all_rows[1:]:
         if not r or all(not c.strip() for c in r):
             continue
         if len(r) != len(header):

@@ -476,3 +476,25 @@ def test_csv_round_trip_property(steps, lat, lon, t0):
     )
     back = read_trace(write_csv_trace(trace).encode())
     _assert_same_trace(trace, back)
+
+
+_NMEA_ALPHABET = list(b"$GPGGARMC,.0123456789NSEW*\n")
+_GPX_ALPHABET = list(b'<>/ gpxtrksegpt lat="1" lon="2" time 2020-01-01T00:00:00Z\n')
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    data=st.one_of(
+        st.binary(max_size=200),
+        st.lists(st.sampled_from(_NMEA_ALPHABET), max_size=200).map(bytes),
+        st.lists(st.sampled_from(_GPX_ALPHABET), max_size=200).map(lambda b: b"<gpx>" + bytes(b)),
+        st.text(max_size=200).map(lambda t: ("time_s,lat_deg,lon_deg\n" + t).encode()),
+    )
+)
+def test_any_bytes_give_a_trace_or_a_value_error(data):
+    """Uploaded bytes never crash a reader with anything but ValueError."""
+    try:
+        trace = read_trace(data)
+    except ValueError:
+        return
+    assert isinstance(trace, Trace) and len(trace) >= 1
