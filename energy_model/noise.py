@@ -87,7 +87,20 @@ def _rw_residual_trace(w: int) -> float:
 
 
 def _rw_weights_factor(Q: int) -> float:
-    """``Phi^T C Phi`` with ``C = min(i, j)``: ``sum_k S_k^2`` of the tail sums [-]."""
+    """``Phi^T C Phi`` with ``C = min(i, j)``: ``sum_m S_m^2`` of the tail sums [-].
+
+    With ``Phi_k = c (Q/2 - k)``, ``c = 12 / (Q(Q+1)(Q+2))``, the tail sums are
+    ``S_m = -(c/2) m (Q + 1 - m)`` and ``sum_m m^2 (N - m)^2 = N (N^4 - 1) / 30`` with
+    ``N = Q + 1``, so ``sum_m S_m^2 = c^2 N (N^4 - 1) / 120`` (about ``6 / (5 Q)`` for large Q).
+    """
+    q = float(Q)
+    c = 12.0 / (q * (q + 1.0) * (q + 2.0))
+    n = q + 1.0
+    return c * c * n * (n**4 - 1.0) / 120.0
+
+
+def _rw_weights_factor_sum(Q: int) -> float:
+    """The same as :func:`_rw_weights_factor`, summed from the weights (for checking)."""
     phi = optimal_weights(Q)
     tails = np.cumsum(phi[::-1])[::-1]
     return float(tails @ tails)
@@ -255,9 +268,16 @@ def auto_queue_size(
         )
     noise = estimate_position_noise(positions, dt, max_window=max_window)
     n = noise.n_samples
-    for Q in range(1, n):
-        if noise.velocity_variance(Q) <= target:
-            return Q, noise
+    # both terms of the predicted variance decrease with Q: bisection for the smallest Q
+    if noise.velocity_variance(n - 1) <= target:
+        lo, hi = 1, n - 1
+        while lo < hi:
+            mid = (lo + hi) // 2
+            if noise.velocity_variance(mid) <= target:
+                hi = mid
+            else:
+                lo = mid + 1
+        return lo, noise
     if not strict:
         return n - 1, noise
     raise ValueError(

@@ -163,3 +163,27 @@ def test_auto_queue_not_strict_returns_longest_queue():
     Q, noise = auto_queue_size(x, DT, 1e-6, strict=False)
     assert Q == 19
     assert noise.velocity_variance(Q) > 1e-6
+
+
+@pytest.mark.parametrize("Q", [1, 2, 3, 7, 50, 400])
+def test_random_walk_factor_closed_form_equals_sum(Q):
+    from energy_model.noise import _rw_weights_factor, _rw_weights_factor_sum
+
+    assert_allclose(_rw_weights_factor(Q), _rw_weights_factor_sum(Q), rtol=1e-10)
+    # and equals Phi^T C Phi with the explicit random-walk covariance min(i, j)
+    if Q <= 50:
+        from energy_model.velocity import optimal_weights
+
+        phi = optimal_weights(Q)
+        i = np.arange(1, Q + 2)
+        assert_allclose(phi @ np.minimum.outer(i, i) @ phi, _rw_weights_factor(Q), rtol=1e-10)
+
+
+def test_auto_queue_is_the_smallest_meeting_the_target():
+    rng = np.random.default_rng(3)
+    x = 0.5 * np.arange(3000) * DT + gauss_markov(3000, DT, 1.0, 300.0, rng)
+    x += rng.normal(0, 0.2, 3000)
+    for target in (0.5, 0.05, 0.01, 0.003):
+        Q, noise = auto_queue_size(x, DT, target)
+        assert noise.velocity_variance(Q) <= target
+        assert Q == 1 or noise.velocity_variance(Q - 1) > target
