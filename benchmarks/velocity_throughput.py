@@ -93,6 +93,11 @@ def main(argv=None) -> int:
 
     t_ours, p_ours = _best(lambda: ours(model, x, dt, Q), args.repeat)
     t_savgol, p_savgol = _best(lambda: savgol(model, x, dt, Q), args.repeat)
+    # the velocity stage alone, for both
+    from scipy.signal import savgol_filter
+
+    t_vel_ours, _ = _best(lambda: velocity_series(x, dt, Q), args.repeat)
+    t_vel_savgol, _ = _best(lambda: savgol_filter(x, Q + 1, 1, deriv=1, delta=dt), args.repeat)
     m = min(int(args.loop_samples), n)
     xs = x[:m]
     t_loop_sub, p_loop = _best(lambda: naive(model, xs, dt, Q), max(1, min(args.repeat, 3)))
@@ -117,6 +122,9 @@ def main(argv=None) -> int:
         "loop_samples_per_s": (m - Q) / t_loop_sub,
         "ratio_vs_loop": t_loop / t_ours,
         "ratio_vs_savgol": t_savgol / t_ours,
+        "velocity_only_ours_s": t_vel_ours,
+        "velocity_only_savgol_s": t_vel_savgol,
+        "velocity_only_ratio_vs_savgol": t_vel_savgol / t_vel_ours,
         "goals": GOALS,
         "goals_met": {
             "vs_loop": t_loop / t_ours >= GOALS["vs_loop"],
@@ -151,6 +159,10 @@ def main(argv=None) -> int:
         f"{(m - Q) / t_loop_sub / 1e6:8.3f} M samples/s   ours is {t_loop / t_ours:6.0f}x faster"
     )
     print(f"         (loop timed on {m:,} samples and scaled linearly to {n:,})")
+    print(
+        f"  velocity stage alone: ours {t_vel_ours * 1e3:.1f} ms, "
+        f"savgol {t_vel_savgol * 1e3:.1f} ms ({t_vel_savgol / t_vel_ours:.2f}x)"
+    )
     print(
         f"  goals: >= {GOALS['vs_loop']:.0f}x loop: {result['goals_met']['vs_loop']}, "
         f">= {GOALS['vs_savgol']:.0f}x savgol: {result['goals_met']['vs_savgol']}, "

@@ -200,6 +200,21 @@ def tractive_power(speed, Km, Kv, Kt):
     return Km * f * f + f * v
 
 
+_POWER_BLOCK = 1 << 14
+
+
+def _power_inplace(v, km, kv, kt, out=None, scratch=None):
+    """Eq. 3.2 with in-place arithmetic: ``f = kv*v*v + kt; p = f*v + km*f*f``."""
+    f = np.multiply(v, v, out=scratch)
+    f *= kv
+    f += kt
+    p = np.multiply(f, v, out=out)
+    f *= f
+    f *= km
+    p += f
+    return p
+
+
 @dataclass(frozen=True)
 class TractiveModel:
     """Calibrated tractive-power model, Eq. 3.2.
@@ -365,16 +380,25 @@ class TractiveModel:
             Electrical input power [W]; same shape as ``speed`` (float for a scalar).
         """
         v = np.asarray(speed, dtype=float)
-        # Eq. 3.2 in place (two temporaries whatever the size); the same order of operations
-        # for scalars and arrays, so a scalar equals the matching array element exactly.
-        f = np.multiply(v, v)
-        f *= self.Kv
-        f += self.Kt
-        p = np.multiply(f, v)
-        f *= f
-        f *= self.Km
-        p += f
-        return p if np.ndim(p) else float(p)
+        if v.size <= _POWER_BLOCK:
+            p = _power_inplace(v, self.Km, self.Kv, self.Kt)
+            return p if np.ndim(p) else float(p)
+        # Large arrays: cache-sized blocks, the same operations in the same order (so every
+        # element equals its scalar evaluation exactly), about half the memory traffic.
+        flat = v.reshape(-1)
+        out = np.empty(flat.shape)
+        scratch = np.empty(_POWER_BLOCK)
+        for start in range(0, flat.shape[0], _POWER_BLOCK):
+            block = flat[start : start + _POWER_BLOCK]
+            _power_inplace(
+                block,
+                self.Km,
+                self.Kv,
+                self.Kt,
+                out=out[start : start + _POWER_BLOCK],
+                scratch=scratch[: block.shape[0]],
+            )
+        return out.reshape(v.shape)
 
     def power_derivative(self, speed):
         """``dP/dv = 4*Km*Kv^2*v^3 + 3*Kv*v^2 + 4*Km*Kv*Kt*v + Kt`` [W s/m].

@@ -465,8 +465,9 @@ def velocity_series(positions, dt, Q: int) -> np.ndarray:
     n, d = X.shape
     taps = optimal_weights(Q) / dt
     if one_d:
-        # (d = 1) one convolution, the head prepended: no strided copy of the bulk
-        out = np.concatenate([np.empty(Q), np.convolve(x, taps, mode="valid")])
+        # (d = 1) one full convolution: its first n outputs are v_i for i >= Q (the first Q
+        # are partial sums, overwritten below); no copy of the bulk
+        out = np.convolve(x, taps, mode="full")[:n]
         out[1:Q] = _head_slopes(X, None, Q)[:, 0] / dt
         out[0] = out[1]  # forward difference (x_1 - x_0)/dt
         return out

@@ -246,3 +246,19 @@ def test_from_physical_rejects_bad_input(change, name):
 def test_with_slope_and_payload_rejects_bad_input(kwargs, name):
     with pytest.raises(ValueError, match=name):
         TractiveModel(Km=0.02, Kv=0.3, Kt=50.0).with_slope_and_payload(**kwargs)
+
+
+@pytest.mark.parametrize("shape", [(16384,), (16385,), (100_003,), (300, 701)])
+def test_large_arrays_equal_scalar_evaluation_exactly(shape):
+    """Arrays above the block size take the blocked path; every element still equals the
+    scalar evaluation bit for bit, also for non-contiguous input."""
+    model = TractiveModel(Km=0.848, Kv=1.698, Kt=8.98)
+    v = np.random.default_rng(sum(shape)).normal(1.0, 1.0, shape)
+    p = model.power(v)
+    assert p.shape == shape
+    flat_v, flat_p = v.reshape(-1), p.reshape(-1)
+    idx = np.random.default_rng(0).choice(flat_v.size, 500, replace=False)
+    assert all(flat_p[i] == model.power(float(flat_v[i])) for i in idx)
+    assert_allclose(p, tractive_power(v, model.Km, model.Kv, model.Kt), rtol=1e-13)
+    if v.ndim == 2:
+        assert np.array_equal(model.power(v.T), p.T)
