@@ -1,0 +1,97 @@
+"""``evplan calibrate``: fit the extended vehicle model to the MOTIVES trips and/or lab tests."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+HELP = "calibrate the vehicle model on MOTIVES road trips and/or dynamometer tests"
+DESCRIPTION = """\
+Fit Km, Kv, Kt, the drivetrain and regeneration efficiencies and the auxiliary power of the
+extended model to measured battery power (least squares over 1 Hz samples), with 95 %
+cluster-robust confidence intervals (one cluster per trip or test). The mass is fixed
+(1919 kg, the car's dynamometer setting): mass and drivetrain efficiency enter only as their
+ratio, so only that ratio is identifiable.
+
+  evplan calibrate --motives DIR                  # road trips (default)
+  evplan calibrate --motives DIR --lab            # dynamometer tests (high-SOC starts left out)
+  evplan calibrate --motives DIR --lab --road     # both
+  evplan calibrate --motives DIR --out vehicle.json --json
+
+--motives defaults to the EVPLAN_MOTIVES environment variable. --out writes the vehicle in
+the planner's JSON form, usable by `evplan estimate --vehicle` and `evplan route`.
+"""
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument(
+        "--motives",
+        metavar="DIR",
+        default=os.environ.get("EVPLAN_MOTIVES"),
+        help="MOTIVES folder (trips/, lab/, manifest.csv); default $EVPLAN_MOTIVES",
+    )
+    parser.add_argument("--lab", action="store_true", help="use the dynamometer tests")
+    parser.add_argument("--road", action="store_true", help="use the road trips (default)")
+    parser.add_argument(
+        "--trips", type=int, default=None, metavar="N", help="use only the first N road trips"
+    )
+    parser.add_argument("--mass-kg", type=float, default=1919.0, help="fixed mass [kg]")
+    parser.add_argument("--terrain", default="road", help="terrain label of Kt in --out")
+    parser.add_argument("--out", metavar="VEHICLE.json", default=None, help="write the vehicle")
+    parser.add_argument("--json", action="store_true", help="print the result as JSON")
+
+
+def run(args) -> int:
+    from energy_model.calibration import calibrate
+    from energy_model.extended import to_planner_vehicle
+    from energy_model.readers import list_motives_trips, read_motives_trip
+    from energy_model.validation import _lab_tests
+
+    if not args.motives:
+        raise ValueError("--motives DIR is required (or set EVPLAN_MOTIVES)")
+    d = Path(args.motives)
+    if not d.is_dir():
+        raise ValueError(f"--motives: not a directory: {args.motives}")
+    if args.trips is not None and args.trips < 1:
+        raise ValueError(f"--trips must be positive, got {args.trips}")
+    use_lab = args.lab
+    use_road = args.road or not args.lab
+    units = []
+    if use_road:
+        files = list(list_motives_trips(d).values())
+        if args.trips is not None:
+            files = files[: args.trips]
+        if not files:
+            raise ValueError(f"--motives: no road trips in {d / 'trips'}")
+        units += [read_motives_trip(p) for p in files]
+    if use_lab:
+        labs = _lab_tests(d)
+        if not labs:
+            raise ValueError(f"--motives: no dynamometer tests in {d / 'lab'}")
+        units += labs
+    result = calibrate(units, mass_kg=args.mass_kg)
+    vehicle = to_planner_vehicle(result.vehicle, terrain=args.terrain)
+    if args.out:
+        Path(args.out).write_text(json.dumps(vehicle, indent=2) + "\n", encoding="utf-8")
+    summary = result.to_dict()
+    summary.pop("energy_rel_error")
+    summary["planner_vehicle"] = vehicle
+    if args.json:
+        print(json.dumps(summary))
+        return 0
+    print(
+        f"calibrated on {result.n_units} {result.source} unit(s), {result.n_samples} samples; "
+        f"residual RMS {result.residual_rms_w:.0f} W; intervals {result.ci_method}"
+    )
+    for name, value in result.parameters.items():
+        lo, hi = result.ci95[name]
+        print(f"  {name:24s} {value:12.6g}   95 % CI [{lo:.6g}, {hi:.6g}]")
+    for name, value in result.fixed.items():
+        print(f"  {name:24s} {value:12.6g}   (fixed)")
+    print("identifiability:")
+    for name, text in result.identifiability.items():
+        print(f"  {name}: {text}")
+    if args.out:
+        print(f"vehicle written to {args.out}")
+    return 0

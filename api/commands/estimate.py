@@ -1,0 +1,120 @@
+"""``evplan estimate``: trip energy and average power of one GNSS trace."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+HELP = "estimate a trip's energy [Wh] and average power [W] from a GNSS trace"
+DESCRIPTION = """\
+Estimate the battery energy of one trip from positions, elevation and time only, with a
+calibrated vehicle (extended model: acceleration, grade, regeneration, auxiliary load).
+
+The trace is CSV (time_s, lat_deg, lon_deg[, elevation_m] or common aliases), GPX or NMEA;
+the format comes from the file name unless --format is given. The vehicle is a JSON file:
+either the output of `evplan calibrate --out` or the planner's vehicle JSON
+  {"Km", "Kv", "Kt": {terrain: N}, "mass_kg", "drivetrain_efficiency",
+   "regen_efficiency", "auxiliary_power_w", "cruise_speed_mps"}.
+
+  evplan estimate trip.gpx --vehicle vehicle.json
+  evplan estimate trip.csv --vehicle vehicle.json --method two_point --json
+
+Methods: proposed (optimal weights, automatic queue size), two_point (the thesis
+baseline), unbiased (proposed with the noise-bias correction), can_speed (uses the trace's
+speed_mps column instead of positions).
+"""
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("trace", metavar="TRACE", help="trace file (CSV, GPX or NMEA; .gz ok)")
+    parser.add_argument(
+        "--vehicle", metavar="VEHICLE.json", required=True, help="calibrated vehicle (JSON)"
+    )
+    parser.add_argument(
+        "--format", choices=("csv", "gpx", "nmea"), default=None, help="trace format"
+    )
+    parser.add_argument(
+        "--method",
+        choices=("proposed", "two_point", "unbiased", "can_speed"),
+        default="proposed",
+        help="velocity estimator (default: proposed)",
+    )
+    parser.add_argument("--Q", type=int, default=None, help="velocity queue size (default: auto)")
+    parser.add_argument(
+        "--terrain", default=None, help="terrain of a planner vehicle's Kt map (default: only one)"
+    )
+    parser.add_argument(
+        "--gnss-lag-s", type=float, default=0.0, help="position latency to remove [s] (default 0)"
+    )
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+def load_vehicle(path, terrain=None):
+    """Read a vehicle JSON file (calibration output or planner vehicle) as a VehicleModel."""
+    from energy_model.extended import VehicleModel
+
+    p = Path(path)
+    if not p.is_file():
+        raise ValueError(f"--vehicle: file not found: {path}")
+    try:
+        data = json.loads(p.read_text(encoding="utf-8"))
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{path}:{exc.lineno}: invalid JSON: {exc.msg}") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{path}: cannot read vehicle file: {exc}") from None
+    if isinstance(data, dict) and isinstance(data.get("vehicle"), dict):
+        data = data["vehicle"]  # a full calibration result
+    if not isinstance(data, dict):
+        raise ValueError(f"{path}: the vehicle must be a JSON object")
+    kt = data.get("Kt")
+    if isinstance(kt, dict) and terrain is None:
+        if len(kt) != 1:
+            raise ValueError(
+                f"{path}: Kt has several terrains ({', '.join(sorted(kt))}); "
+                "name one with --terrain"
+            )
+        terrain = next(iter(kt))
+    try:
+        return VehicleModel.from_dict(data, terrain=terrain or "road")
+    except ValueError as exc:
+        raise ValueError(f"{path}: {exc}") from None
+
+
+def run(args) -> int:
+    import math
+
+    from energy_model.readers import read_trace
+    from energy_model.trip_energy import estimate_trip_energy
+
+    if args.Q is not None and args.Q < 1:
+        raise ValueError(f"--Q must be a positive integer, got {args.Q}")
+    path = Path(args.trace)
+    if not path.is_file():
+        raise ValueError(f"TRACE: file not found: {args.trace}")
+    vehicle = load_vehicle(args.vehicle, args.terrain)
+    trace = read_trace(path, format=args.format)
+    est = estimate_trip_energy(
+        trace, vehicle, method=args.method, Q=args.Q, gnss_lag_s=args.gnss_lag_s
+    )
+    noise = est.noise_sigma_m if math.isfinite(est.noise_sigma_m) else None
+    out = {
+        "trace": str(path),
+        "method": est.method,
+        "energy_wh": est.energy_wh,
+        "average_power_w": est.average_power_w,
+        "duration_s": est.duration_s,
+        "distance_m": est.distance_m,
+        "Q": est.Q,
+        "noise_sigma_m": noise,
+        "points": len(trace),
+    }
+    if args.json:
+        print(json.dumps(out))
+    else:
+        print(f"trace          {path}")
+        print(f"method         {est.method} (Q = {est.Q})")
+        print(f"energy         {est.energy_wh:.1f} Wh")
+        print(f"average power  {est.average_power_w:.1f} W")
+        print(f"duration       {est.duration_s:.0f} s")
+        print(f"distance       {est.distance_m:.0f} m")
+    return 0

@@ -1,0 +1,408 @@
+"""k-fold cross-validation of trip energy on the MOTIVES road trips.
+
+Protocol
+--------
+* **Truth**: the measured battery energy of each trip, ``E = sum(power_w * 1 s) / 3600``
+  [Wh] over its 1 Hz rows (the manifest's ``energy_wh_vi``; net, regeneration subtracted).
+* **Folds**: trips are shuffled with ``numpy.random.default_rng(seed).permutation`` and cut
+  into ``folds`` nearly equal parts (``numpy.array_split``). Every trip is scored exactly once,
+  with a vehicle calibrated on the other folds only.
+* **Calibration** (per fold, training trips only): :func:`energy_model.calibration.calibrate`
+  on CAN speed and measured battery power (road), mass fixed at 1919 kg.
+* **Design settings** of the GNSS methods (velocity queue ``Q``, acceleration queue ``Qa``
+  and the timing-glitch filter) are chosen per fold **inside the training folds**: each
+  candidate is scored on the training trips with that fold's vehicle, and the best mean
+  accuracy wins. Candidates and choices
+  are reported. Nothing is chosen on the scored trips. The GNSS lag (0.13 s) is the data
+  set's documented figure and the grade window (100 m) is fixed a priori; neither is tuned.
+* **Methods**:
+
+  - ``gnss_proposed``: optimal weights (Eq. 3.37) on the along-track distance from positions;
+  - ``gnss_two_point``: the two-point difference (Q = 1), the thesis baseline;
+  - ``gnss_unbiased``: proposed plus the noise-bias correction;
+  - ``can_speed``: the vehicle's own speed channel through the same model (the thesis's
+    reference velocity role);
+  - ``wh_per_km``: the naive baseline, a constant Wh/km fitted on the training trips
+    (``sum E / sum GNSS distance``) times the scored trip's GNSS distance.
+
+  Extra, not selected on anything: ``gnss_proposed_auto`` (automatic Q from the noise
+  estimate, glitch filter at 3 MAD).
+* **Accuracy** per trip: Eq. 5.1, ``(1 - |E_est - E_true| / E_true) * 100 %``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .consumption import accuracy_pct
+from .trace import Trace
+
+__all__ = ["validate_motives", "DEFAULT_Q_CANDIDATES", "DEFAULT_GLITCH_CANDIDATES", "MAIN_METHODS"]
+
+# Velocity queue sizes; None = automatic per trip (noise estimate + Algorithm 1, target
+# 1 (m/s)^2). The trip energy is far more sensitive to the acceleration queue.
+DEFAULT_Q_CANDIDATES = (2, 4, None)
+DEFAULT_QA_CANDIDATES = (4, 5, 6, 8)
+# None = no glitch filter; a number = Hampel threshold in scaled MADs.
+DEFAULT_GLITCH_CANDIDATES = (None, 1.0)
+MAIN_METHODS = ("gnss_proposed", "gnss_two_point", "gnss_unbiased", "can_speed", "wh_per_km")
+GNSS_LAG_S = 0.13
+
+
+def _summary(acc: np.ndarray) -> dict:
+    acc = np.asarray(acc, dtype=float)
+    return {
+        "median_accuracy_pct": float(np.median(acc)),
+        "mean_accuracy_pct": float(np.mean(acc)),
+        "worst_accuracy_pct": float(np.min(acc)),
+        "share_at_least_97_pct": float(np.mean(acc >= 97.0)),
+    }
+
+
+def _truth_wh(trace: Trace) -> float:
+    from .trip_energy import _steps
+
+    return float(np.dot(trace.channels["power_w"], _steps(trace.time_s)) / 3600.0)
+
+
+def _acc(est: float, truth: float) -> float:
+    return float(accuracy_pct(est, truth))
+
+
+def _fold_assignment(n: int, folds: int, seed: int) -> np.ndarray:
+    perm = np.random.default_rng(seed).permutation(n)
+    out = np.empty(n, dtype=int)
+    for k, part in enumerate(np.array_split(perm, folds)):
+        out[part] = k
+    return out
+
+
+def validate_motives(
+    data_dir,
+    *,
+    folds: int = 5,
+    seed: int = 0,
+    trip_ids=None,
+    q_candidates=DEFAULT_Q_CANDIDATES,
+    qa_candidates=DEFAULT_QA_CANDIDATES,
+    glitch_candidates=DEFAULT_GLITCH_CANDIDATES,
+    gnss_lag_s: float = GNSS_LAG_S,
+    grade_window_m: float = 100.0,
+    compare_sources: bool = True,
+    progress=None,
+) -> dict:
+    """Cross-validate trip-energy estimation on MOTIVES road trips (module docstring).
+
+    Parameters
+    ----------
+    data_dir : str or os.PathLike
+        The ``motives`` folder (with ``trips/``, and ``lab/`` + ``manifest.csv`` for the
+        calibration-source comparison).
+    folds : int
+        Number of folds, ``2 <= folds <= number of trips`` [-].
+    seed : int
+        Seed of the fold shuffle [-].
+    trip_ids : sequence of str, optional
+        Subset of trip ids (default: all trips in the folder).
+    q_candidates : sequence of (int or None)
+        Velocity queue sizes the training folds choose from (None: automatic per trip,
+        :func:`energy_model.noise.auto_queue_size`).
+    qa_candidates : sequence of int
+        Acceleration queue sizes the training folds choose from (>= 2).
+    glitch_candidates : sequence of (float or None)
+        Timing-glitch filter settings the training folds choose from.
+    gnss_lag_s : float
+        Position latency against the power channel [s].
+    grade_window_m : float
+        Elevation smoothing length [m].
+    compare_sources : bool
+        Also score vehicles calibrated on the lab tests and on lab + road.
+    progress : callable, optional
+        Called with a short text after each step (the command line prints it to stderr).
+
+    Returns
+    -------
+    dict
+        ``{"trips", "folds", "seed", "truth", "methods": {name: {"median_accuracy_pct",
+        "mean_accuracy_pct", "worst_accuracy_pct", ...}}, "per_trip": [...],
+        "fold_settings": [...], "calibration_sources": {...}, "goal": {...}}``.
+    """
+    from .calibration import calibrate
+    from .readers import list_motives_trips, read_motives_trip
+    from .trip_energy import (
+        can_kinematics,
+        energy_from_kinematics,
+        gnss_distance_m,
+        gnss_kinematics,
+    )
+
+    note = progress or (lambda _msg: None)
+    files = list_motives_trips(data_dir)
+    if trip_ids is not None:
+        trip_ids = [str(t) for t in trip_ids]
+        missing = [t for t in trip_ids if t not in files]
+        if missing:
+            raise ValueError(f"trip_ids: not in {data_dir}: {missing}")
+        files = {t: files[t] for t in trip_ids}
+    ids = list(files)
+    n = len(ids)
+    if isinstance(folds, bool) or not isinstance(folds, (int, np.integer)) or folds < 2:
+        raise ValueError(f"folds must be an integer >= 2, got {folds!r}")
+    if n < folds:
+        raise ValueError(f"folds={folds} needs at least {folds} trips; found {n}")
+    q_candidates = tuple(None if q is None else int(q) for q in q_candidates)
+    if not q_candidates or any(q is not None and q < 1 for q in q_candidates):
+        raise ValueError(f"q_candidates must be positive integers or None, got {q_candidates!r}")
+    qa_candidates = tuple(int(q) for q in qa_candidates)
+    if not qa_candidates or min(qa_candidates) < 2:
+        raise ValueError(f"qa_candidates must be integers >= 2, got {qa_candidates!r}")
+    glitch_candidates = tuple(glitch_candidates)
+    if not glitch_candidates:
+        raise ValueError("glitch_candidates is empty")
+
+    traces = [read_motives_trip(files[t]) for t in ids]
+    truth = np.array([_truth_wh(tr) for tr in traces])
+    if np.any(truth <= 0):
+        bad = [ids[i] for i in np.flatnonzero(truth <= 0)]
+        raise ValueError(f"trips with non-positive measured energy cannot be scored: {bad}")
+    dist = np.array([gnss_distance_m(tr) for tr in traces])
+    note(f"read {n} trips")
+
+    def gkin(tr, Q, Qa, glitch):
+        return gnss_kinematics(
+            tr,
+            Q=Q,
+            acceleration_Q=Qa,
+            gnss_lag_s=gnss_lag_s,
+            repair_glitches=glitch is not None,
+            glitch_threshold=3.0 if glitch is None else float(glitch),
+            grade_window_m=grade_window_m,
+        )
+
+    # Kinematics depend on the positions only, not on the vehicle: compute each setting once.
+    # A setting is (Q, Qa, glitch); Q None = automatic per trip.
+    proposed_settings = [
+        (q, qa, g) for q in q_candidates for qa in qa_candidates for g in glitch_candidates
+    ]
+    kin_prop = {s: [gkin(tr, *s) for tr in traces] for s in proposed_settings}
+    kin_two = {g: [gkin(tr, 1, 2, g) for tr in traces] for g in glitch_candidates}
+    kin_auto = [gkin(tr, None, None, 3.0) for tr in traces]
+    kin_can = [can_kinematics(tr, grade_window_m=grade_window_m) for tr in traces]
+    note("kinematics done")
+
+    fold_of = _fold_assignment(n, folds, seed)
+
+    def energies(kins, vehicle, method, rows):
+        return np.array([energy_from_kinematics(kins[i], vehicle, method).energy_wh for i in rows])
+
+    def accs(pred, rows):
+        return np.array([_acc(p, truth[i]) for p, i in zip(pred, rows, strict=True)])
+
+    pred = {m: np.full(n, np.nan) for m in (*MAIN_METHODS, "gnss_proposed_auto")}
+    chosen_q = np.zeros(n, dtype=int)
+    fold_settings = []
+    src_pred: dict[str, dict[str, np.ndarray]] = {}
+    lab_vehicle = None
+    lab_units = []
+    if compare_sources:
+        lab_units = _lab_tests(data_dir)
+        if lab_units:
+            lab_vehicle = calibrate(lab_units).vehicle
+            note(f"lab calibration on {len(lab_units)} tests")
+        for src in ("lab", "road", "both"):
+            src_pred[src] = {m: np.full(n, np.nan) for m in ("can_speed", "gnss_proposed")}
+
+    for k in range(folds):
+        test = np.flatnonzero(fold_of == k)
+        train = np.flatnonzero(fold_of != k)
+        cal = calibrate([traces[i] for i in train], grade_window_m=grade_window_m)
+        vehicle = cal.vehicle
+
+        def select(kin_by_setting, method, vehicle=vehicle, train=train):
+            best, best_score = None, -np.inf
+            scores = {}
+            for setting, kins in kin_by_setting.items():
+                a = accs(energies(kins, vehicle, method, train), train)
+                score = float(np.mean(a))
+                scores[str(setting)] = score
+                if score > best_score:
+                    best, best_score = setting, score
+            return best, scores
+
+        s_prop, sc_prop = select(kin_prop, "proposed")
+        s_unb, sc_unb = select(kin_prop, "unbiased")
+        s_two, sc_two = select(kin_two, "two_point")
+        pred["gnss_proposed"][test] = energies(kin_prop[s_prop], vehicle, "proposed", test)
+        pred["gnss_unbiased"][test] = energies(kin_prop[s_unb], vehicle, "unbiased", test)
+        pred["gnss_two_point"][test] = energies(kin_two[s_two], vehicle, "two_point", test)
+        pred["can_speed"][test] = energies(kin_can, vehicle, "can_speed", test)
+        pred["gnss_proposed_auto"][test] = energies(kin_auto, vehicle, "proposed", test)
+        wh_per_m = truth[train].sum() / dist[train].sum()
+        pred["wh_per_km"][test] = wh_per_m * dist[test]
+        chosen_q[test] = [kin_prop[s_prop][i].Q for i in test]
+        fold_settings.append(
+            {
+                "fold": k,
+                "test_trips": [ids[i] for i in test],
+                "vehicle": vehicle.to_dict(),
+                "wh_per_km": float(wh_per_m * 1000.0),
+                "gnss_proposed": _setting_dict(s_prop),
+                "gnss_unbiased": _setting_dict(s_unb),
+                "gnss_two_point": {"glitch_threshold": s_two},
+                "training_mean_accuracy_pct": {
+                    "gnss_proposed": sc_prop,
+                    "gnss_unbiased": sc_unb,
+                    "gnss_two_point": sc_two,
+                },
+            }
+        )
+        if compare_sources:
+            vehicles = {"road": vehicle}
+            if lab_vehicle is not None:
+                vehicles["lab"] = lab_vehicle
+                vehicles["both"] = calibrate(
+                    [traces[i] for i in train] + lab_units, grade_window_m=grade_window_m
+                ).vehicle
+                fold_settings[-1]["vehicle_both"] = vehicles["both"].to_dict()
+            for src, veh in vehicles.items():
+                src_pred[src]["can_speed"][test] = energies(kin_can, veh, "can_speed", test)
+                src_pred[src]["gnss_proposed"][test] = energies(
+                    kin_prop[s_prop], veh, "proposed", test
+                )
+        note(f"fold {k + 1}/{folds} done")
+
+    rows = np.arange(n)
+    acc = {m: accs(p, rows) for m, p in pred.items()}
+    methods = {m: _summary(acc[m]) for m in pred}
+    per_trip = []
+    for i in rows:
+        per_trip.append(
+            {
+                "trip": ids[i],
+                "fold": int(fold_of[i]),
+                "measured_wh": float(truth[i]),
+                "gnss_distance_m": float(dist[i]),
+                "Q": int(chosen_q[i]),
+                "predicted_wh": {m: float(pred[m][i]) for m in pred},
+                "accuracy_pct": {m: float(acc[m][i]) for m in pred},
+            }
+        )
+    sources = {}
+    for src, d in src_pred.items():
+        if np.all(np.isfinite(d["can_speed"])):
+            sources[src] = {m: _summary(accs(p, rows)) for m, p in d.items()}
+    gnss_best = max(
+        ("gnss_proposed", "gnss_unbiased"), key=lambda m: methods[m]["median_accuracy_pct"]
+    )
+    goal = {
+        "median_at_least_97": methods["gnss_proposed"]["median_accuracy_pct"] >= 97.0,
+        "worst_at_least_85": methods["gnss_proposed"]["worst_accuracy_pct"] >= 85.0,
+        "within_1_point_of_can_speed": abs(
+            methods["gnss_proposed"]["median_accuracy_pct"]
+            - methods["can_speed"]["median_accuracy_pct"]
+        )
+        <= 1.0,
+        "best_gnss_method_by_median": gnss_best,
+    }
+    return {
+        "trips": n,
+        "folds": int(folds),
+        "methods": {m: methods[m] for m in (*MAIN_METHODS, "gnss_proposed_auto")},
+        "seed": int(seed),
+        "truth": "sum(power_w * 1 s) / 3600 per trip [Wh] (V*I, net of regeneration)",
+        "accuracy": "Eq. 5.1: (1 - |E_est - E_true| / E_true) * 100",
+        "settings": {
+            "gnss_lag_s": float(gnss_lag_s),
+            "grade_window_m": float(grade_window_m),
+            "q_candidates": list(q_candidates),
+            "qa_candidates": list(qa_candidates),
+            "glitch_candidates": list(glitch_candidates),
+            "calibration": "road trips of the training folds, CAN speed, mass fixed 1919 kg",
+            "selection": "Q, Qa and glitch filter per fold by mean accuracy on training trips",
+        },
+        "goal": goal,
+        "calibration_sources": sources,
+        "fold_settings": fold_settings,
+        "per_trip": per_trip,
+    }
+
+
+def _setting_dict(setting) -> dict:
+    q, qa, glitch = setting
+    return {"Q": "auto" if q is None else q, "acceleration_Q": qa, "glitch_threshold": glitch}
+
+
+def _lab_tests(data_dir) -> list:
+    """Dynamometer tests of the folder, without the high-SOC starts the source skips."""
+    from pathlib import Path
+
+    from .readers import list_motives_lab, read_motives_lab, read_motives_manifest
+
+    try:
+        files = list_motives_lab(data_dir)
+    except ValueError:
+        return []
+    skip = set()
+    manifest = Path(data_dir) / "manifest.csv"
+    if manifest.exists():
+        for rid, row in read_motives_manifest(manifest).items():
+            if row.get("kind") == "lab" and row.get("high_soc_skipped_in_source") == 1:
+                skip.add(rid)
+    return [read_motives_lab(p) for rid, p in files.items() if rid not in skip]
+
+
+def plot_validation(result: dict, path) -> None:
+    """PNG of predicted against measured trip energy per method, and accuracy per trip.
+
+    Parameters
+    ----------
+    result : dict
+        Output of :func:`validate_motives`.
+    path : str or os.PathLike
+        Output file (PNG).
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = result["per_trip"]
+    meas = np.array([r["measured_wh"] for r in rows])
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(13, 6))
+    styles = {
+        "can_speed": ("k", "o"),
+        "gnss_proposed": ("tab:blue", "s"),
+        "gnss_unbiased": ("tab:green", "^"),
+        "gnss_two_point": ("tab:red", "x"),
+        "wh_per_km": ("tab:orange", "+"),
+    }
+    for m, (c, mk) in styles.items():
+        p = np.array([r["predicted_wh"][m] for r in rows])
+        s = result["methods"][m]
+        lab = (
+            f"{m} (median {s['median_accuracy_pct']:.1f} %, worst {s['worst_accuracy_pct']:.1f} %)"
+        )
+        ax1.scatter(meas, p, s=18, c=c, marker=mk, label=lab, alpha=0.75)
+        acc = np.sort([r["accuracy_pct"][m] for r in rows])
+        ax2.plot(acc, np.arange(1, acc.size + 1) / acc.size, c=c, label=m)
+    top = max(max(max(r["predicted_wh"][m] for m in styles) for r in rows), meas.max(), 1.0)
+    lim = [0, min(top, 2.0 * meas.max()) * 1.05]
+    ax1.plot(lim, lim, "k--", lw=1)
+    ax1.set_xlim(lim)
+    ax1.set_ylim(lim)
+    ax1.set_xlabel("measured trip energy, sum V*I [Wh]")
+    ax1.set_ylabel("predicted trip energy [Wh]")
+    ax1.set_title(
+        f"MOTIVES road trips, {result['trips']} trips, {result['folds']}-fold cross-validation"
+    )
+    ax1.legend(fontsize=8, loc="upper left")
+    ax2.set_xlim(max(50.0, min(min(r["accuracy_pct"].values()) for r in rows) - 2), 100.5)
+    ax2.axvline(97, color="grey", ls=":", lw=1)
+    ax2.axvline(85, color="grey", ls=":", lw=1)
+    ax2.set_xlabel("trip-energy accuracy, Eq. 5.1 [%]")
+    ax2.set_ylabel("share of trips with accuracy <= x")
+    ax2.set_title("accuracy distribution (held-out trips)")
+    ax2.legend(fontsize=8, loc="upper left")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
