@@ -56,6 +56,7 @@ __all__ = [
     "gnss_kinematics",
     "can_kinematics",
     "estimate_trip_energy",
+    "energy_from_kinematics",
     "gnss_distance_m",
     "as_vehicle_model",
 ]
@@ -446,6 +447,25 @@ def estimate_trip_energy(
             grade_window_m=grade_window_m,
             target_velocity_variance=target_velocity_variance,
         )
+    return energy_from_kinematics(kin, model, method)
+
+
+def energy_from_kinematics(kin: GnssKinematics, vehicle, method: str = "proposed") -> TripEstimate:
+    """Trip energy from precomputed kinematics (the last step of :func:`estimate_trip_energy`).
+
+    Parameters
+    ----------
+    kin : GnssKinematics
+        From :func:`gnss_kinematics` or :func:`can_kinematics`.
+    vehicle : VehicleModel or dict
+        Calibrated vehicle.
+    method : str
+        ``"unbiased"`` applies the noise correction; any other name (recorded in the result)
+        evaluates the model as it is.
+    """
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {', '.join(METHODS)}; got {method!r}")
+    model = as_vehicle_model(vehicle)
     if method == "unbiased" and np.isfinite(kin.sigma_v_mps):
         # Timing jitter makes the along-track error proportional to speed: the pooled
         # variance sigma^2 is spread as sigma^2 * v^2 / mean(v^2) (zero when standing).
