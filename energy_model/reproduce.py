@@ -80,7 +80,7 @@ THESIS_MEAN_IMPROVEMENT_PTS = 9.46
 
 # Km of the least-squares fit of Eq. 3.2 to the six means of Table 5.1 (Kt per terrain); used
 # as a fixed value when Km is not identifiable from the trials (see run_reproduction).
-TABLE_FIT_KM = 0.8472  # [W/N^2]
+TABLE_FIT_KM = TRUE_KM  # [W/N^2]
 
 
 @dataclass(frozen=True)

@@ -22,13 +22,13 @@ for the trial's terrain and speed; "along" is the direction of motion, "cross" i
 The along-track error then has mean ``mean_m`` (zero for "gaussian") and std ``std_m``, which
 is how Table 5.3 is read here (error of the GNSS fix against the reference along the line).
 
-True vehicle: ``Km`` and ``Kv`` shared, from a non-linear least-squares fit of Eq. 3.2 to the
-six (speed, power) means of Table 5.1 with ``Kt`` per terrain (scipy ``least_squares``; the
-same fit as ``identify_parameters`` on the table). The true ``Kt`` of each terrain *and speed*
-is then solved from ``P(v_table) = P_table`` exactly, so that simulated mean powers match
-Table 5.1 (the real rolling force varies a little with speed, which the 5-parameter model
-cannot represent: identification on simulated data leaves residuals of the size the table
-leaves). Per trial, ``Kt`` varies so that the std of the trial mean powers matches Table 5.1.
+True vehicle: ``Km`` and ``Kv`` shared, from ``identify_parameters`` (non-linear least
+squares of Eq. 3.2 with ``Kt`` per terrain) on the six (speed, power) means of Table 5.1. The
+true ``Kt`` of each terrain *and speed* is then solved from ``P(v_table) = P_table`` exactly,
+so that simulated mean powers match Table 5.1 (the real rolling force varies a little with
+speed, which the 5-parameter model cannot represent: identification on simulated data leaves
+residuals of the size the table leaves). Per trial, ``Kt`` varies so that the std of the
+trial mean powers matches Table 5.1.
 """
 
 from __future__ import annotations
@@ -64,11 +64,14 @@ TABLE_5_3 = {
     ("asphalt", 1.0): (8.98, 3.88),
 }
 
-# Shared true parameters: least-squares fit of Eq. 3.2 to the six means of Table 5.1 with a
-# Kt per terrain (Km, Kv, Kt_grass, Kt_gravel, Kt_asphalt) = (0.8472, 1.6985, 8.985, 7.552,
-# 7.212), residuals -2.81, 2.39, 0.58, -0.49, 2.89, -2.39 W; several starting points agree.
-TRUE_KM = 0.8472  # [W/N^2]
-TRUE_KV = 1.6985  # [N s^2/m^2]
+# Shared true parameters: identify_parameters (non-linear least squares of Eq. 3.2, Kt per
+# terrain) on the six means of Table 5.1 gives (Km, Kv, Kt_grass, Kt_gravel, Kt_asphalt) =
+# (0.8481, 1.6978, 8.980, 7.548, 7.209), residuals -2.81, 2.39, 0.58, -0.49, 2.89, -2.39 W.
+# Km is practically unidentifiable from two speeds per terrain: its 95 % interval is
+# [0, 3645] W/N^2 and other points of the ridge (e.g. Km = 0.8472 from scipy's default
+# least_squares) leave the same residuals to 1e-4 W. We take the identified point.
+TRUE_KM = 0.8481  # [W/N^2]
+TRUE_KV = 1.6978  # [N s^2/m^2]
 
 # Correlated-error model: correlation time and white part (not given by the thesis: chosen
 # as typical orders of magnitude, white part growing with sky obstruction as Fig. 5.7 shows).

@@ -22,6 +22,7 @@ from energy_model.simulation import (
     simulate_trial,
     true_model,
 )
+from energy_model.tractive import TractiveModel
 
 
 @pytest.fixture(scope="module")
@@ -205,3 +206,17 @@ def test_campaign_bad_input():
         simulate_campaign(0, trials_per_condition=0)
     with pytest.raises(ValueError, match="sigma"):
         gauss_markov(10, 0.2, -1.0, 10.0, np.random.default_rng(0))
+
+
+def test_true_parameters_are_the_identified_fit_of_table_5_1():
+    from energy_model.identification import identify_parameters
+
+    keys = list(TABLE_5_1)
+    fit = identify_parameters(
+        [TABLE_5_1[k][0] for k in keys], [TABLE_5_1[k][4] for k in keys], [k[0] for k in keys]
+    )
+    # Km lies on a flat ridge (interval [0, thousands]): agreement to 2 % is what is meaningful
+    assert_allclose(fit.Km, TRUE_KM, rtol=0.02)
+    assert_allclose(fit.Kv, TRUE_KV, rtol=0.02)
+    model = TractiveModel(Km=TRUE_KM, Kv=TRUE_KV, Kt=fit.Kt["grass"])
+    assert_allclose(model.power(0.39) - 78.79, fit.residuals_w[0], atol=0.05)
