@@ -62,6 +62,7 @@ from .network import Network, load_network
 __all__ = ["plan", "CURVE_SPLITS", "simulate_walk"]
 
 CURVE_SPLITS = 16
+MAX_LABELS = 4_000_000
 _INF = math.inf
 
 
@@ -100,6 +101,36 @@ def _charger_table(net: Network, capacity_wh: float) -> list:
         for c in net.chargers.values():
             table[net.node_index[c.node]] = ChargeCurve(c.power_w, c.curve, capacity_wh)
         cache[key] = table
+    return cache[key]
+
+
+def _charger_arrays(net: Network, chargers: list, capacity_wh: float):
+    """Flat charger tables for the compiled search (cached per capacity)."""
+    key = ("charger_arrays", capacity_wh)
+    cache = net.cache()
+    if key not in cache:
+        node_cid = np.full(net.n_nodes, -1, dtype=np.int64)
+        const, pw, ptr, ss, pp, phi = [], [], [0], [], [], []
+        for v, cc in enumerate(chargers):
+            if cc is None:
+                continue
+            node_cid[v] = len(const)
+            const.append(cc.constant)
+            pw.append(cc.power_w)
+            if not cc.constant:
+                ss.extend(cc.s)
+                pp.extend(cc.p)
+                phi.extend(cc.phi_k)
+            ptr.append(len(ss))
+        cache[key] = (
+            node_cid,
+            np.array(const, dtype=np.bool_),
+            np.array(pw, dtype=float),
+            np.array(ptr, dtype=np.int64),
+            np.array(ss, dtype=float),
+            np.array(pp, dtype=float),
+            np.array(phi, dtype=float),
+        )
     return cache[key]
 
 
@@ -176,7 +207,8 @@ def simulate_walk(net: Network, energy_wh, time_s, chargers, battery: Battery, e
 class _Search:
     """One query's label search (see the module docstring)."""
 
-    def __init__(self, net, e, tau, chargers, battery, o, d, objective):
+    def __init__(self, net, e, tau, chargers, battery, o, d, objective, engine="compiled"):
+        self.engine = engine
         self.net, self.e, self.tau, self.ch = net, e, tau, chargers
         self.o, self.d = o, d
         self.energy_obj = objective == "energy"
@@ -283,7 +315,77 @@ class _Search:
         return ta + c0 + (sa_ - ib) * rb <= tb + tol
 
     # -------------------------------------------------------------- search
+    def via_charger(self):
+        net = self.net
+        init = np.full(net.n_nodes, _INF)
+        for c in net.charger_nodes:
+            init[c] = self.hT[c]
+        return K.reverse_dijkstra_multi(
+            net.in_indptr, net.in_edges, net.edge_source, self.tau, init, net.n_nodes
+        )
+
     def run(self):
+        if self.engine == "compiled":
+            return self.run_compiled()
+        return self.run_python()
+
+    def run_compiled(self):
+        from ._kernels_search import label_search
+
+        net = self.net
+        n = net.n_nodes
+        empty = np.zeros(n)
+        if self.energy_obj:
+            reqT = empty
+            if self.neg_cycle:
+                reqE = topE = totE = empty
+            else:
+                reqE, topE, totE = self.reqE, self.topE, self.totE
+        else:
+            reqT, _, _ = K.tree_requirements(
+                self.nextT, net.edge_target, self.e, self.d, self.smin, self.cap, n
+            )
+            reqE = topE = totE = empty
+        viaT = self.via_charger()
+        arrs = _charger_arrays(net, self.ch, self.C)
+        L, S, lab, delta, kind, nL, npop, overflow = label_search(
+            n,
+            net.out_indptr,
+            net.out_edges,
+            net.edge_target,
+            np.asarray(self.e, float),
+            np.asarray(self.tau, float),
+            self.hT,
+            self.hE,
+            viaT,
+            reqT,
+            reqE,
+            topE,
+            totE,
+            self.hE_t,
+            self.neg_cycle,
+            self.o,
+            self.d,
+            self.s0,
+            self.smin,
+            self.cap,
+            self.eps,
+            self.tolE,
+            self.rate_min,
+            self.energy_obj,
+            *arrs,
+            CURVE_SPLITS,
+            MAX_LABELS,
+        )
+        self.n_labels, self.n_pop = int(nL), int(npop)
+        if overflow:
+            raise PlannerError(f"search stopped at its limit of {MAX_LABELS} labels")
+        if kind == 0:
+            return None
+        self.cL, self.cS = L, S
+        return (int(lab), float(delta), {1: None, 2: "time", 3: "energy"}[int(kind)], "compiled")
+
+    def run_python(self):
         net, e, tau, ch = self.net, self.e, self.tau, self.ch
         o, d = self.o, self.d
         hT, hE = self.hT, self.hE
@@ -521,16 +623,32 @@ class _Search:
 
     # -------------------------------------------------------------- reconstruction
     def walk_of(self, found):
-        lab, delta, completion = found
-        L = self.L
-        rec = L[lab]
-        edges = []
-        j = lab
-        while j >= 0 and L[j][10] >= 0:
-            edges.append(L[j][10])
-            j = L[j][9]
-        edges.reverse()
-        stops = {pos: y for (pos, _node, _a, y) in rec[12]}
+        lab, delta, completion = found[:3]
+        if len(found) > 3:
+            L, S = self.cL, self.cS
+            rec = L[lab]
+            edges = []
+            j = lab
+            while j >= 0 and L[j, 10] >= 0:
+                edges.append(int(L[j, 10]))
+                j = int(L[j, 9])
+            edges.reverse()
+            stops = {}
+            h = int(rec[12])
+            while h >= 0:
+                stops.setdefault(int(S[h, 1]), float(S[h, 4]))
+                h = int(S[h, 0])
+            rec = [int(rec[0]), rec[1], rec[2], rec[3], int(rec[4]), int(rec[5]), rec[6], rec[7]]
+        else:
+            L = self.L
+            rec = L[lab]
+            edges = []
+            j = lab
+            while j >= 0 and L[j][10] >= 0:
+                edges.append(L[j][10])
+                j = L[j][9]
+            edges.reverse()
+            stops = {pos: y for (pos, _node, _a, y) in rec[12]}
         u, ud, ua, uy = rec[4], rec[5], rec[6], rec[7]
         if u >= 0 and uy + delta > ua + 1e-12:
             stops[ud] = uy + delta
@@ -590,7 +708,7 @@ def _repair_and_simulate(net, e, tau, chargers, battery, edges, stops):
     raise PlannerError("internal: the chosen walk failed its exact re-simulation")
 
 
-def plan(query, network=None, *, observations=None) -> Answer:
+def plan(query, network=None, *, observations=None, engine: str = "compiled") -> Answer:
     """Plan a battery-feasible optimal route with charging stops.
 
     Parameters
@@ -605,6 +723,9 @@ def plan(query, network=None, *, observations=None) -> Answer:
     observations : object, optional
         Per-edge consumption observations with ``apply(network, energy_wh, payload_kg) ->
         numpy.ndarray`` (adjusted energies in ``network.edge_keys`` order).
+    engine : {"compiled", "python"}
+        The label search compiled with numba (default) or the same algorithm in Python (the
+        reference the compiled one is tested against).
 
     Returns
     -------
@@ -666,7 +787,11 @@ def plan(query, network=None, *, observations=None) -> Answer:
             soc_final=battery.soc_initial,
             reason="origin is the destination",
         )
-    S = _Search(net, e, tau, chargers, battery, o, d, q.objective)
+    if engine not in ("compiled", "python"):
+        raise NetworkFormatError(
+            f"engine: expected 'compiled' or 'python', got {engine!r}", field="engine"
+        )
+    S = _Search(net, e, tau, chargers, battery, o, d, q.objective, engine)
     if not S.prepare():
         return Answer(
             feasible=False,
