@@ -58,6 +58,7 @@ __all__ = [
     "acceleration_variance_factor",
     "acceleration_std",
     "acceleration_series",
+    "acceleration_series_times",
 ]
 
 
@@ -269,20 +270,9 @@ def acceleration_series(positions, dt, Q: int) -> np.ndarray:
     """
     Q = _check_queue(Q)
     dt = _check_dt(dt)
-    try:
-        x = np.asarray(positions, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError("positions must be a numeric array of shape (n,) or (n, d)") from None
-    if x.ndim not in (1, 2) or (x.ndim == 2 and x.shape[1] < 1):
-        raise ValueError(f"positions must have shape (n,) or (n, d), got shape {x.shape}")
+    x = _check_positions(positions, Q)
     n = x.shape[0]
-    if n < Q + 1:
-        raise ValueError(f"positions has {n} samples; the queue size Q={Q} needs at least {Q + 1}")
     X = x[:, None] if x.ndim == 1 else x
-    finite = np.all(np.isfinite(X), axis=1)
-    if not finite.all():
-        bad = int(np.flatnonzero(~finite)[0])
-        raise ValueError(f"positions contains NaN or infinite values (first at sample {bad})")
     X = X - X[0]  # the weights sum to zero: a shift changes nothing but rounding
     d = X.shape[1]
     out = np.empty((n, d))
@@ -293,3 +283,92 @@ def acceleration_series(positions, dt, Q: int) -> np.ndarray:
         out[i] = acceleration_weights(i) @ X[i::-1] / (dt * dt)
     out[:2] = out[2]
     return out[:, 0] if x.ndim == 1 else out
+
+
+def acceleration_series_times(time_s, positions, Q: int, *, chunk_size: int = 65536) -> np.ndarray:
+    """Acceleration as the second derivative of the least-squares parabola at the real times.
+
+    For sample ``i >= Q`` a parabola ``x = b0 + b1 tau + b2 tau^2`` is fitted to
+    ``(t_j, x_j)``, ``j = i-Q..i``, with ``tau = t_j - mean(t)`` over the window, and
+    ``a_i = 2 b2``. With ``p_j = tau_j^2 - (sum tau^3 / sum tau^2) tau_j - mean(tau^2)`` (the
+    part of ``tau^2`` orthogonal to 1 and ``tau``), ``b2 = sum p x / sum p^2``. On uniform
+    times this equals :func:`acceleration_series` (the minimum-variance weights are this
+    parabola's second derivative). Exact for quadratic motion at any times; the estimate
+    refers to about the window's mean time (exactly for uniform times, see the module
+    docstring). Samples ``2 <= i < Q`` use samples ``0..i``; samples 0 and 1 take the value
+    of sample 2. Vectorised over windows (in chunks of ``chunk_size`` rows); times are
+    centred per window, so absolute epoch times lose no precision.
+
+    Parameters
+    ----------
+    time_s : array_like
+        Sample times, shape ``(n,)``, strictly increasing [s].
+    positions : array_like
+        Positions, shape ``(n,)`` or ``(n, d)`` [m].
+    Q : int
+        Queue size, ``Q >= 2``; needs ``n >= Q + 1`` [-].
+    chunk_size : int
+        Rows per vectorised block [-].
+
+    Returns
+    -------
+    numpy.ndarray
+        Acceleration, same shape as ``positions`` [m/s^2].
+    """
+    Q = _check_queue(Q)
+    x = _check_positions(positions, Q)
+    n = x.shape[0]
+    try:
+        t = np.asarray(time_s, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError("time_s must be a numeric one-dimensional array") from None
+    if t.shape != (n,):
+        raise ValueError(f"time_s must have shape ({n},) like positions, got {t.shape}")
+    if not np.all(np.isfinite(t)):
+        bad = int(np.flatnonzero(~np.isfinite(t))[0])
+        raise ValueError(f"time_s contains NaN or infinite values (first at sample {bad})")
+    if np.any(np.diff(t) <= 0):
+        bad = int(np.flatnonzero(np.diff(t) <= 0)[0]) + 1
+        raise ValueError(f"time_s must be strictly increasing (sample {bad})")
+    X = x[:, None] if x.ndim == 1 else x
+    X = X - X[0]
+    out = np.empty(X.shape)
+
+    def second_derivative(tw: np.ndarray, xw: np.ndarray) -> np.ndarray:
+        # tw: (m, L) window times; xw: (m, d, L) window positions
+        tau = tw - tw.mean(axis=1, keepdims=True)
+        t2 = tau * tau
+        c = (t2 * tau).sum(axis=1, keepdims=True) / t2.sum(axis=1, keepdims=True)
+        p = t2 - c * tau - t2.mean(axis=1, keepdims=True)
+        den = np.einsum("ij,ij->i", p, p)
+        return 2.0 * np.einsum("idj,ij->id", xw, p) / den[:, None]
+
+    from numpy.lib.stride_tricks import sliding_window_view
+
+    tw = sliding_window_view(t, Q + 1)
+    xw = sliding_window_view(X, Q + 1, axis=0)
+    step = max(1, int(chunk_size))
+    for start in range(0, n - Q, step):
+        stop = min(n - Q, start + step)
+        out[Q + start : Q + stop] = second_derivative(tw[start:stop], xw[start:stop])
+    for i in range(2, Q):  # the head: at most Q-2 shorter windows
+        out[i] = second_derivative(t[None, : i + 1], X[: i + 1].T[None])[0]
+    out[:2] = out[2]
+    return out[:, 0] if x.ndim == 1 else out
+
+
+def _check_positions(positions, Q: int) -> np.ndarray:
+    try:
+        x = np.asarray(positions, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError("positions must be a numeric array of shape (n,) or (n, d)") from None
+    if x.ndim not in (1, 2) or (x.ndim == 2 and x.shape[1] < 1):
+        raise ValueError(f"positions must have shape (n,) or (n, d), got shape {x.shape}")
+    n = x.shape[0]
+    if n < Q + 1:
+        raise ValueError(f"positions has {n} samples; the queue size Q={Q} needs at least {Q + 1}")
+    finite = np.all(np.isfinite(x.reshape(n, -1)), axis=1)
+    if not finite.all():
+        bad = int(np.flatnonzero(~finite)[0])
+        raise ValueError(f"positions contains NaN or infinite values (first at sample {bad})")
+    return x

@@ -12,6 +12,7 @@ from scipy.signal import savgol_coeffs, savgol_filter
 
 from energy_model.acceleration import (
     acceleration_series,
+    acceleration_series_times,
     acceleration_std,
     acceleration_variance_factor,
     acceleration_weights,
@@ -130,6 +131,36 @@ def test_minimum_variance_among_exact_filters(Q, seed):
     other = w + p * np.abs(w).max()
     assert_allclose(C @ other, [0.0, 0.0, 2.0], atol=1e-8)
     assert other @ other >= w @ w * (1 - 1e-12)
+
+
+@pytest.mark.parametrize("Q", [2, 3, 6, 11])
+def test_series_times_equals_uniform_series(Q):
+    rng = np.random.default_rng(Q)
+    x = np.cumsum(np.cumsum(rng.normal(size=(150, 2)), axis=0), axis=0)
+    dt = 0.5
+    t = 1.6e9 + dt * np.arange(150)  # absolute epoch times: centred per window
+    a = acceleration_series(x, dt, Q)
+    assert_allclose(acceleration_series_times(t, x, Q), a, rtol=0, atol=1e-9 * np.abs(a).max())
+
+
+@pytest.mark.parametrize("Q", [2, 4, 9])
+def test_series_times_exact_on_quadratics_at_irregular_times(Q):
+    rng = np.random.default_rng(100 + Q)
+    t = np.cumsum(rng.uniform(0.2, 2.0, 80))
+    tt = t - t[0]
+    x = np.column_stack([3.0 + 2.0 * tt - 0.7 * tt**2, -1.0 + 0.25 * tt**2])
+    acc = acceleration_series_times(t, x, Q)
+    assert_allclose(acc, np.broadcast_to([-1.4, 0.5], x.shape), rtol=0, atol=1e-8)
+    assert_allclose(acceleration_series_times(t, x[:, 0], Q), acc[:, 0], rtol=0, atol=1e-8)
+
+
+def test_series_times_bad_input():
+    with pytest.raises(ValueError, match="strictly increasing"):
+        acceleration_series_times([0, 1, 1, 2], [0, 1, 2, 3], 2)
+    with pytest.raises(ValueError, match="time_s must have shape"):
+        acceleration_series_times([0, 1, 2], [0, 1, 2, 3], 2)
+    with pytest.raises(ValueError, match="time_s contains NaN"):
+        acceleration_series_times([0, np.nan, 2, 3], [0, 1, 2, 3], 2)
 
 
 @pytest.mark.parametrize(
