@@ -101,6 +101,7 @@ _EXPORTS = {
     "acceleration_variance_factor": "acceleration",
     "acceleration_std": "acceleration",
     "acceleration_series": "acceleration",
+    "acceleration_series_times": "acceleration",
     # GSDC check: speed error against the SPAN reference
     "speed_error_study": "gsdc",
     "run_gsdc_check": "gsdc",
