@@ -106,6 +106,13 @@ class ChargeSchedule:
         Solver status, or ``"no charging needed"`` when the walk is feasible without charging.
     reason : str or None
         Why the walk is infeasible.
+    stops : list of dict
+        ``node``, ``index`` (position in the walk), ``energy_wh``, ``duration_s``,
+        ``soc_arrival``, ``soc_departure`` of each charging stop.
+    lp_value : float or None
+        Optimum of the relaxed LP in the objective's units: charging time [s] or energy drawn
+        [Wh] (None when no LP was solved). Equal to the exact replay's value (exactness of the
+        relaxation).
     """
 
     feasible: bool
@@ -119,6 +126,7 @@ class ChargeSchedule:
     status: str
     reason: str | None = None
     stops: list = field(default_factory=list)
+    lp_value: float | None = None
 
 
 def replay_walk(energy_wh, charge_wh, s0_wh, cap_wh):
@@ -183,7 +191,7 @@ def _walk_problem(K: int, visits: tuple, objective: str):
     for j, i in enumerate(visits):
         S[i, j] = 1.0
     charge_at = S @ q  # (K+1,)
-    arrivals = cp.hstack([cp.reshape(s0, (1,)), a])  # a_0 = s0
+    arrivals = cp.hstack([cp.reshape(s0, (1,), order="C"), a])  # a_0 = s0
     cons = [
         a <= arrivals[:K] + charge_at[:K] - E,  # relaxation of a' = min(d - e, cap)
         a <= cap,
@@ -284,7 +292,7 @@ def charge_schedule(
     tol = _REL_TOL * C
     drive = float(t.sum())
 
-    def result(q_full, status, reason=None):
+    def result(q_full, status, reason=None, lp_value=None):
         arr, dep, got = replay_walk(e, q_full, s0, cap)
         ok = bool(np.all(arr >= smin - tol))
         ctime = float(sum(3600.0 * got[i] / charger_power_w[walk[i]] for i in np.nonzero(got)[0]))
@@ -311,6 +319,7 @@ def charge_schedule(
             status=status,
             reason=reason if reason is not None else (None if ok else "reserve violated"),
             stops=stops,
+            lp_value=lp_value,
         )
 
     zero = np.zeros(K + 1)
@@ -334,16 +343,17 @@ def charge_schedule(
     status = _solve(prob, "charge_schedule")
     if status in _INFEASIBLE:
         return result(zero, status, reason="no charging keeps the battery above its reserve")
+    lp_value = float(prob.value) if objective == "time" else s0 + float(prob.value)
     if tie is not None:
         par["ebound"].value = float(prob.value) + 1e-6 * max(1.0, abs(prob.value)) + tol
         status = _solve(tie, "charge_schedule (time tie-break)")
-        if status in _INFEASIBLE:  # cannot happen for an optimal bound; keep the first answer
-            pass
+        if status in _INFEASIBLE:
+            raise RuntimeError("charge_schedule: the time tie-break lost the energy optimum")
     qv = np.maximum(np.asarray(q.value, dtype=float)[: len(visits)], 0.0)
     q_full = np.zeros(K + 1)
     for j, i in enumerate(visits):
         q_full[i] = qv[j] if qv[j] > tol else 0.0
-    res = result(q_full, status)
+    res = result(q_full, status, lp_value=lp_value)
     if not res.feasible:
         # Round-off pushed an arrival a hair under the reserve: add the shortfall at the last
         # charger before the first violation (exactness argument above: more SoC never hurts).
@@ -351,7 +361,7 @@ def charge_schedule(
         bad = int(np.nonzero(arr < smin - tol)[0][0])
         last = max(i for i in visits if i < bad)
         q_full[last] += (smin - arr[bad]) + tol
-        res = result(q_full, status)
+        res = result(q_full, status, lp_value=lp_value)
     return res
 
 
@@ -420,6 +430,10 @@ class FlowResult:
         Solver status.
     n_states, n_arcs : int
         Size of the expanded network.
+    arcs : tuple
+        ``(tails, heads, costs, source_state, sink_state)`` of the expanded network.
+    flow : numpy.ndarray or None
+        Optimal arc flows (integral up to solver tolerance, by total unimodularity).
     """
 
     feasible: bool
@@ -429,6 +443,8 @@ class FlowResult:
     status: str
     n_states: int
     n_arcs: int
+    arcs: tuple | None = field(default=None, repr=False)
+    flow: np.ndarray | None = field(default=None, repr=False)
 
     def gap_bound(self, n_edges: int, n_stops: int, min_power_w: float | None, objective: str):
         """Upper bound on ``cost - OPT`` for an optimal walk with slack (see :func:`flow_lp`).
@@ -603,8 +619,9 @@ def flow_lp(
     for j in range(nl):
         arc(sid(di, j), sink, 0.0)
     m = len(tails)
+    arcs = (np.asarray(tails), np.asarray(heads), np.asarray(costs), init, sink)
     if not feasible_start or m == 0:
-        return FlowResult(False, None, [], delta, "infeasible", n_states, m)
+        return FlowResult(False, None, [], delta, "infeasible", n_states, m, arcs)
     cols = np.arange(m)
     A = sp.csr_matrix(
         (
@@ -620,7 +637,7 @@ def flow_lp(
     prob = cp.Problem(cp.Minimize(np.asarray(costs) @ x), [A @ x == b, x <= 1])
     status = _solve(prob, "flow_lp")
     if status in _INFEASIBLE:
-        return FlowResult(False, None, [], delta, status, n_states, m)
+        return FlowResult(False, None, [], delta, status, n_states, m, arcs)
     flow = np.asarray(x.value)
     # read the path off the flow: from the initial state follow the largest outgoing flow
     out = {}
@@ -633,7 +650,7 @@ def flow_lp(
         state = max(out[state])[1]
         if state < init and nodes[state // nl] != path[-1]:  # a drive arc (charging stays put)
             path.append(nodes[state // nl])
-    return FlowResult(True, float(prob.value), path, delta, status, n_states, m)
+    return FlowResult(True, float(prob.value), path, delta, status, n_states, m, arcs, flow)
 
 
 # --------------------------------------------------------------------------------------------
