@@ -267,3 +267,20 @@ def test_planar_velocity_bad_input():
 
     with pytest.raises(ValueError, match="positions_en"):
         planar_velocity(np.zeros((10, 3)), 0.2, 2)
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    lat0=st.floats(-85.0, 85.0),
+    lon0=st.floats(-179.0, 179.0),
+    east=st.floats(-5000.0, 5000.0),
+    north=st.floats(-5000.0, 5000.0),
+    up=st.floats(-100.0, 100.0),
+)
+def test_enu_roundtrip_property(lat0, lon0, east, north, up):
+    origin = (lat0, lon0, 10.0)
+    lat, lon, h = enu_to_geodetic([east], [north], [up], origin=origin)
+    e, n, u = geodetic_to_enu(lat, lon, h, origin=origin)
+    assert_allclose([e[0], n[0], u[0]], [east, north, up], atol=1e-5)
+    e2, n2, u2 = _enu_closed_form(lat, lon, h, lat0, lon0, 10.0)
+    assert_allclose([e[0], n[0], u[0]], [e2[0], n2[0], u2[0]], atol=1e-3)
