@@ -413,9 +413,9 @@ def estimate_trip_energy(
     method : str
         ``"proposed"`` (optimal weights, queue ``Q``), ``"two_point"`` (``Q = 1``, the thesis
         baseline, second difference for acceleration), ``"unbiased"`` (proposed plus the
-        Hermite bias correction with the estimated speed noise, method.md section 2, and the
-        acceleration-noise term ``Km*(k_r m sigma_a/eta)^2`` removed; the noise std is taken
-        proportional to speed, as timing jitter of the fixes makes it) or ``"can_speed"``.
+        Hermite bias correction of the speed terms with the estimated speed noise, method.md
+        section 2; the noise std is taken proportional to speed, as timing jitter of the
+        fixes makes it) or ``"can_speed"``.
     Q : int, optional
         Velocity queue size; automatic (noise estimate, Algorithm 1) when omitted.
     acceleration_Q, gnss_lag_s, repair_glitches, glitch_threshold, grade_window_m,
@@ -472,14 +472,13 @@ def energy_from_kinematics(kin: GnssKinematics, vehicle, method: str = "proposed
         v = kin.speed_mps
         ms = float(np.mean(v * v))
         scale = v / np.sqrt(ms) if ms > 0 else np.zeros_like(v)
-        sigma_a = kin.sigma_a_mps2 if np.isfinite(kin.sigma_a_mps2) else 0.0
+        # Only the speed term is corrected. The acceleration term (Km*(k_r m sigma_a/eta)^2,
+        # available in unbiased_battery_power) is not applied: on 1 Hz vehicle traces the noise
+        # estimate cannot tell noise from the vehicle's own changes of acceleration (it reports
+        # about 1 m of white noise on a noise-free simulated trip), and the over-correction of
+        # Km*F^2 then reaches kilowatts.
         power = unbiased_battery_power(
-            model,
-            v,
-            kin.sigma_v_mps * scale,
-            kin.acceleration_mps2,
-            kin.slope_rad,
-            sigma_a=sigma_a * scale,
+            model, v, kin.sigma_v_mps * scale, kin.acceleration_mps2, kin.slope_rad
         )
     else:
         power = battery_power(model, kin.speed_mps, kin.acceleration_mps2, kin.slope_rad)

@@ -1,0 +1,233 @@
+"""Trip energy from GNSS alone: synthetic trips with known energy, real MOTIVES trips."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from energy_model.consumption import accuracy_pct
+from energy_model.extended import VehicleModel, battery_power
+from energy_model.gnss import enu_to_geodetic
+from energy_model.trace import Trace
+from energy_model.trip_energy import (
+    estimate_trip_energy,
+    gnss_distance_m,
+    gnss_kinematics,
+)
+
+CAR = VehicleModel(
+    Km=5.4e-4,
+    Kv=0.40,
+    Kt=210.0,
+    mass_kg=1919.0,
+    drivetrain_efficiency=0.95,
+    regen_efficiency=0.9,
+    auxiliary_power_w=590.0,
+)
+ORIGIN = (43.87, 125.28, 0.0)
+
+
+def _trip(seed=0, n=1500):
+    """A 1 Hz trip along a winding road with stops and hills; returns (trace, true energy)."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(n, dtype=float)
+    # Speed: smooth random cruise levels, with three stops of 40-90 s.
+    v = np.zeros(n)
+    level = 12.0
+    for i in range(1, n):
+        if i % 150 == 0:
+            level = rng.uniform(6, 25)
+        v[i] = v[i - 1] + np.clip(level - v[i - 1], -2.5, 1.5) * 0.5
+    for frac in (0.2, 0.47, 0.77):
+        start = int(frac * n)
+        stop = start + int(rng.integers(40, 90) * n / 1500)
+        ramp = np.linspace(1, 0, 8)
+        v[start - 8 : start] *= ramp
+        v[start:stop] = 0.0
+        v[stop : stop + 8] *= ramp[::-1]
+    v = np.maximum(v, 0.0)
+    a = np.gradient(v, t)
+    s = np.cumsum(v) - 0.5 * v
+    heading = 0.6 * np.sin(s / 700.0)  # winding road
+    step = np.r_[0.0, np.diff(s)]
+    east = np.cumsum(step * np.cos(heading))
+    north = np.cumsum(step * np.sin(heading))
+    z_true = 230.0 + 15.0 * np.sin(s / 1200.0)
+    theta = np.arcsin(np.clip(15.0 / 1200.0 * np.cos(s / 1200.0), -1, 1))
+    power = battery_power(CAR, v, a, theta)
+    lat, lon, _ = enu_to_geodetic(east, north, origin=ORIGIN)
+    lat, lon = np.round(lat, 7), np.round(lon, 7)
+    # Held positions while standing still: the logger repeats the last fix.
+    still = v < 0.05
+    for i in np.flatnonzero(still)[1:] if still[0] else np.flatnonzero(still):
+        if i > 0:
+            lat[i], lon[i] = lat[i - 1], lon[i - 1]
+    z = np.round(z_true)
+    z = np.repeat(z[::3], 3)[:n]  # integer metres, updated every 3 s
+    trace = Trace(t, lat, lon, z, channels={"speed_mps": v, "power_w": power}, name=f"sim{seed}")
+    return trace, float(power.sum() / 3600.0), float(s[-1])
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+@pytest.mark.parametrize("method", ["proposed", "unbiased", "can_speed"])
+def test_synthetic_trip_energy(seed, method):
+    trace, truth, dist = _trip(seed)
+    est = estimate_trip_energy(trace, CAR, method=method)
+    assert accuracy_pct(est.energy_wh, truth) > 98.0
+    assert_allclose(est.distance_m, dist, rtol=5e-3)
+    assert_allclose(est.average_power_w, est.energy_wh * 3600.0 / len(trace), rtol=1e-12)
+    assert est.method == method
+    assert est.power_w.shape == trace.time_s.shape
+    assert np.all(est.speed_mps >= 0)
+
+
+def test_uses_positions_only():
+    trace, truth, _ = _trip(2)
+    bare = Trace(trace.time_s, trace.lat_deg, trace.lon_deg, trace.elevation_m)
+    a = estimate_trip_energy(trace, CAR)
+    b = estimate_trip_energy(bare, CAR)
+    assert a.energy_wh == b.energy_wh
+    with pytest.raises(ValueError, match="speed_mps"):
+        estimate_trip_energy(bare, CAR, method="can_speed")
+
+
+def test_repeated_rows_while_moving_and_dropouts():
+    """Rows that repeat the previous position while moving (lost fixes) and a 4 s dropout
+    change neither the distance nor the energy much."""
+    trace, truth, dist = _trip(3)
+    lat, lon = trace.lat_deg.copy(), trace.lon_deg.copy()
+    moving = np.flatnonzero(trace.channels["speed_mps"] > 3)
+    for i in moving[::17]:
+        lat[i], lon[i] = lat[i - 1], lon[i - 1]
+    k = moving[len(moving) // 2]
+    lat[k : k + 4], lon[k : k + 4] = lat[k - 1], lon[k - 1]
+    holey = Trace(trace.time_s, lat, lon, trace.elevation_m)
+    est = estimate_trip_energy(holey, CAR)
+    assert_allclose(est.distance_m, dist, rtol=5e-3)
+    assert accuracy_pct(est.energy_wh, truth) > 97.0
+
+
+def test_standing_still_all_trip():
+    n = 300
+    t = np.arange(n, dtype=float)
+    trace = Trace(t, np.full(n, 43.9), np.full(n, 125.3), np.full(n, 240.0))
+    est = estimate_trip_energy(trace, CAR)
+    assert est.distance_m == 0.0
+    assert_allclose(est.energy_wh, battery_power(CAR, 0.0) * n / 3600.0, rtol=1e-12)
+
+
+def test_two_point_is_noisier_on_jittered_times():
+    """With fix times jittering inside their 1 s bins (as the MOTIVES logger does), the
+    two-point difference inflates energy (Km*F^2 of the noisy acceleration); the proposed
+    queue, sized from the noise estimate, stays accurate."""
+    from energy_model.gnss import geodetic_to_enu
+
+    trace, truth, _ = _trip(4)
+    rng = np.random.default_rng(4)
+    # Positions at t + jitter, labelled t: move each fix along its path by v * jitter.
+    v = trace.channels["speed_mps"]
+    jitter = rng.uniform(-0.2, 0.2, len(trace))
+    e, n_, _ = geodetic_to_enu(trace.lat_deg, trace.lon_deg, origin=ORIGIN)
+    lat, lon, _ = enu_to_geodetic(
+        e + np.gradient(e) * jitter, n_ + np.gradient(n_) * jitter, origin=ORIGIN
+    )
+    still = v < 0.05
+    lat[still], lon[still] = trace.lat_deg[still], trace.lon_deg[still]
+    noisy = Trace(trace.time_s, lat, lon, trace.elevation_m)
+    two = estimate_trip_energy(noisy, CAR, method="two_point")
+    prop = estimate_trip_energy(noisy, CAR, method="proposed")
+    unb = estimate_trip_energy(noisy, CAR, method="unbiased")
+    assert two.Q == 1 and prop.Q > 3
+    assert accuracy_pct(prop.energy_wh, truth) > 97.0
+    assert accuracy_pct(unb.energy_wh, truth) > 97.0
+    assert accuracy_pct(two.energy_wh, truth) < 50.0
+    # A fixed short acceleration queue is visibly worse than the automatic choice.
+    short = estimate_trip_energy(noisy, CAR, Q=4, acceleration_Q=4)
+    assert accuracy_pct(short.energy_wh, truth) < accuracy_pct(prop.energy_wh, truth) - 3.0
+
+
+def test_lag_shifts_the_series():
+    trace, _, _ = _trip(5)
+    # Q = 2: the velocity series is piecewise linear between whole seconds, so sampling it
+    # half a second later is exact linear interpolation of the unshifted samples.
+    k0 = gnss_kinematics(trace, Q=2, acceleration_Q=2)
+    k1 = gnss_kinematics(trace, Q=2, acceleration_Q=2, gnss_lag_s=0.5)
+    inner = slice(20, -20)
+    expected = np.interp(trace.time_s + 0.5, trace.time_s, k0.speed_mps)
+    assert_allclose(k1.speed_mps[inner], expected[inner], atol=1e-9)
+
+
+def test_bad_inputs_are_named():
+    trace, _, _ = _trip(6, n=200)
+    with pytest.raises(ValueError, match="method"):
+        estimate_trip_energy(trace, CAR, method="kalman")
+    with pytest.raises(ValueError, match="Q must"):
+        estimate_trip_energy(trace, CAR, Q=0)
+    with pytest.raises(ValueError, match="two_point"):
+        estimate_trip_energy(trace, CAR, method="two_point", Q=3)
+    with pytest.raises(ValueError, match="vehicle"):
+        estimate_trip_energy(trace, "car")
+    with pytest.raises(ValueError, match="vehicle: missing"):
+        estimate_trip_energy(trace, {"Km": 1.0})
+    with pytest.raises(ValueError, match="at least 3"):
+        estimate_trip_energy(Trace([0.0, 1.0], [0.0, 0.0], [0.0, 0.0]), CAR)
+    with pytest.raises(ValueError, match="Trace"):
+        estimate_trip_energy({"time_s": [1, 2, 3]}, CAR)
+    with pytest.raises(ValueError, match="gnss_lag_s"):
+        estimate_trip_energy(trace, CAR, gnss_lag_s=float("nan"))
+
+
+def test_planner_vehicle_dict_accepted():
+    from energy_model.extended import to_planner_vehicle
+
+    trace, _, _ = _trip(7, n=400)
+    a = estimate_trip_energy(trace, CAR)
+    b = estimate_trip_energy(trace, to_planner_vehicle(CAR))
+    assert_allclose(a.energy_wh, b.energy_wh, rtol=1e-12)
+
+
+# ------------------------------------------------------------------------------ real data
+
+TRAIN = ("001", "010", "016", "026", "060", "090")
+SCORED = ("050", "074", "106")
+
+
+@pytest.fixture(scope="module")
+def real(motives_dir):
+    from energy_model.calibration import calibrate
+    from energy_model.readers import list_motives_trips, read_motives_trip
+
+    files = list_motives_trips(motives_dir)
+    train = [read_motives_trip(files[i]) for i in TRAIN]
+    scored = [read_motives_trip(files[i]) for i in SCORED]
+    return calibrate(train).vehicle, scored
+
+
+@pytest.mark.parametrize("method", ["proposed", "unbiased", "can_speed"])
+def test_real_trips_held_out(real, method):
+    vehicle, scored = real
+    for trace in scored:
+        truth = float(trace.channels["power_w"].sum() / 3600.0)
+        if method == "can_speed":
+            est = estimate_trip_energy(trace, vehicle, method=method)
+        else:
+            bare = Trace(trace.time_s, trace.lat_deg, trace.lon_deg, trace.elevation_m)
+            est = estimate_trip_energy(
+                bare, vehicle, method=method, Q=2, acceleration_Q=5, gnss_lag_s=0.13,
+                glitch_threshold=1.0,
+            )  # fmt: skip
+        assert accuracy_pct(est.energy_wh, truth) > 88.0, (trace.name, method, est.energy_wh)
+        if method != "can_speed":
+            # The glitch filter redistributes distance but keeps the path length.
+            assert_allclose(est.distance_m, gnss_distance_m(trace), rtol=1e-3)
+
+
+def test_real_distance_matches_manifest(motives_dir):
+    from energy_model.readers import list_motives_trips, read_motives_manifest, read_motives_trip
+
+    files = list_motives_trips(motives_dir)
+    manifest = read_motives_manifest(motives_dir)
+    for tid in SCORED:
+        d = gnss_distance_m(read_motives_trip(files[tid]))
+        assert_allclose(d, manifest[tid]["distance_m_gnss_1hz"], rtol=2e-3)
