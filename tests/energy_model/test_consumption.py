@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from numpy.testing import assert_allclose
 
 import energy_model
@@ -201,3 +203,17 @@ def test_accuracy_is_vectorised():
 def test_accuracy_bad_input(estimate, truth, name):
     with pytest.raises(ValueError, match=name):
         accuracy_pct(estimate, truth)
+
+
+@settings(max_examples=50, deadline=None)
+@given(
+    truth=st.floats(1e-3, 1e6) | st.floats(-1e6, -1e-3),
+    rel=st.floats(0.0, 3.0),
+)
+def test_property_accuracy_symmetric_and_bounded(truth, rel):
+    """Over- and under-estimating by the same fraction score the same; 100 % only if exact."""
+    over = accuracy_pct(truth * (1 + rel), truth)
+    under = accuracy_pct(truth * (1 - rel), truth)
+    assert_allclose(over, under, rtol=1e-9, atol=1e-9)
+    assert_allclose(over, 100.0 * (1 - rel), rtol=1e-9, atol=1e-9)
+    assert over <= 100.0

@@ -250,3 +250,20 @@ def test_unidentifiable_design_is_an_error():
 def test_bad_input(args, kwargs, name):
     with pytest.raises(ValueError, match=name):
         identify_parameters(*args, **kwargs)
+
+
+def test_fit_does_not_depend_on_trial_order():
+    speed, power, terrain = _design(trials_per_speed=3)
+    noisy = power + np.random.default_rng(8).normal(0.0, 2.0, power.size)
+    base = identify_parameters(speed, noisy, terrain)
+    perm = np.random.default_rng(1).permutation(power.size)
+    shuffled = identify_parameters(speed[perm], noisy[perm], [terrain[i] for i in perm])
+    assert_allclose(shuffled.Km, base.Km, rtol=1e-6)
+    assert_allclose(shuffled.Kv, base.Kv, rtol=1e-6)
+    for t in base.Kt:
+        assert_allclose(shuffled.Kt[t], base.Kt[t], rtol=1e-6)
+        lo, hi = base.confidence_intervals[f"Kt[{t}]"]
+        lo2, hi2 = shuffled.confidence_intervals[f"Kt[{t}]"]
+        assert_allclose([lo2, hi2], [lo, hi], rtol=1e-5)
+    # residuals agree to 1e-6 W (the optimum is located to about 1e-8 relative)
+    assert_allclose(shuffled.residuals_w, base.residuals_w[perm], rtol=0, atol=1e-6)
