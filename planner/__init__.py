@@ -29,6 +29,16 @@ _EXPORTS = {
     "grid_network": "grid",
     "grid_queries": "grid",
     "grid_elevation_m": "grid",
+    # convex programs
+    "charge_schedule": "convex",
+    "flow_lp": "convex",
+    "eco_speed": "convex",
+    "ChargeSchedule": "convex",
+    "FlowResult": "convex",
+    "EcoSpeedResult": "convex",
+    # GNSS-derived per-edge consumption
+    "ObservationStore": "observations",
+    "observations_from_trace": "observations",
 }
 
 
