@@ -324,16 +324,9 @@ class RefAnswer:
         return self.best.total_time_s if objective == "time" else self.best.energy_wh
 
 
-def brute_force(
-    net: RefNetwork, battery: Battery, origin, destination, objective, k_max=3, max_walks=4000
-):
-    """Optimum over walks origin -> w_1..w_k -> destination (see module docstring)."""
+def candidate_walks(net: RefNetwork, origin, destination, k_max=3, max_walks=4000):
+    """The candidate walks of the module docstring (a set of node tuples), and the chargers."""
     g = net.graph
-    if not nx.has_path(g, origin, destination):
-        return RefAnswer(False, True)
-    if origin == destination:
-        w = evaluate_walk([origin], net, battery, objective)
-        return RefAnswer(w.feasible, False, w if w.feasible else None, 1, 1)
     chargers = [c for c in net.chargers if c != destination]
     g_nodest = g.subgraph([n for n in g if n != destination])
     cache = {}
@@ -373,6 +366,50 @@ def brute_force(
             for p in combo[1:]:
                 w += p[1:]
             walks.add(tuple(w))
+
+    return walks, chargers
+
+
+def least_start_wh(net: RefNetwork, battery: Battery, origin, destination, k_max=3):
+    """Least start SoC [Wh] with which some candidate walk is feasible (inf: none).
+
+    Backwards along a walk: the arrival requirement at the destination is the reserve; an
+    edge adds its energy (``min(s - e, cap) >= r`` needs ``s >= r + e`` and ``r <= cap``); at
+    a charger the vehicle can fill to the cap, so the requirement drops to the reserve when
+    the departure requirement is at most the cap.
+    """
+    C = battery.capacity_wh
+    smin, cap = battery.soc_min * C, battery.soc_max * C
+    tol = 1e-9 * C
+    if origin == destination:
+        return smin
+    walks, _ = candidate_walks(net, origin, destination, k_max)
+    best = math.inf
+    for w in walks:
+        r = smin
+        for k in range(len(w) - 1, 0, -1):
+            if r > cap + tol:
+                r = math.inf
+                break
+            d = r + net.edges[(w[k - 1], w[k])][0]
+            r = max(smin, d)
+            if w[k - 1] in net.chargers and d <= cap + tol:
+                r = smin
+        best = min(best, r)
+    return best
+
+
+def brute_force(
+    net: RefNetwork, battery: Battery, origin, destination, objective, k_max=3, max_walks=4000
+):
+    """Optimum over walks origin -> w_1..w_k -> destination (see module docstring)."""
+    g = net.graph
+    if not nx.has_path(g, origin, destination):
+        return RefAnswer(False, True)
+    if origin == destination:
+        w = evaluate_walk([origin], net, battery, objective)
+        return RefAnswer(w.feasible, False, w if w.feasible else None, 1, 1)
+    walks, chargers = candidate_walks(net, origin, destination, k_max, max_walks)
 
     # lower bounds: drive time (time objective), sum of edge energies (energy objective)
     def lb(w):

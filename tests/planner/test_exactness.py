@@ -25,6 +25,7 @@ from .reference import (
     TooManyWalks,
     brute_force,
     evaluate_walk,
+    least_start_wh,
     random_query,
     recompute_answer,
     ref_network,
@@ -88,6 +89,7 @@ def _planner_disagreements(cases):
 
     bad = []
     beaten = 0
+    n_extra = [0]
     for q, net, bat, ref in cases:
         ans = planner.plan(q).model_dump()
         obj = q["objective"]
@@ -102,6 +104,20 @@ def _planner_disagreements(cases):
                 problem = "unreachable / not-enough-energy confused"
             elif not ans.get("reason"):
                 problem = "infeasible without a reason"
+            elif not ref.unreachable:
+                # the least extra start energy that would do, recomputed independently
+                need = least_start_wh(net, bat, q["origin"], q["destination"])
+                extra = ans.get("extra_start_energy_wh")
+                s0 = bat.soc_initial * bat.capacity_wh
+                if math.isinf(need):
+                    if extra is not None:
+                        problem = f"extra_start_energy_wh {extra} but no start SoC would do"
+                elif extra is None or not math.isclose(
+                    extra, need - s0, rel_tol=1e-6, abs_tol=1e-6 * bat.capacity_wh
+                ):
+                    problem = f"extra_start_energy_wh {extra}, recomputed {need - s0}"
+                if problem is None:
+                    n_extra[0] += 1
         else:
             try:
                 rec = recompute_answer(ans, net, bat, q["origin"], q["destination"])
@@ -135,7 +151,7 @@ def _planner_disagreements(cases):
                         problem = f"{obj} {mine} differs from brute force {theirs}"
         if problem:
             bad.append((problem, q, ans, ref))
-    return bad, beaten
+    return bad, beaten, n_extra[0]
 
 
 def _describe(bad):
@@ -160,8 +176,9 @@ def _describe(bad):
 
 
 def test_planner_equals_brute_force(cases):
-    bad, _ = _planner_disagreements(cases)
+    bad, _, n_extra = _planner_disagreements(cases)
     assert not bad, _describe(bad)
+    assert n_extra >= 20  # not-enough-energy answers whose extra start energy was checked
 
 
 def _flow(q, net, bat, objective):
