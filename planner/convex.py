@@ -34,6 +34,8 @@ __all__ = [
     "flow_lp",
     "eco_speed",
     "edge_energy_per_m_wh",
+    "edge_force_n",
+    "eco_speed_route",
 ]
 
 _OK = (cp.OPTIMAL, cp.OPTIMAL_INACCURATE)
@@ -820,6 +822,14 @@ def eco_speed(
             reason="the solver found no speeds within the bounds that meet the deadline",
         )  # fmt: skip
     speeds = np.clip(np.asarray(v.value, dtype=float), vmin, vmax)
+    # The interior-point solution meets the deadline to solver tolerance (~1e-5 relative);
+    # speed up the edges below their bound until it holds exactly.
+    for _ in range(20):
+        excess = float(np.sum(L / speeds)) / deadline_s
+        if excess <= 1.0:
+            break
+        free = speeds < vmax
+        speeds = np.where(free, np.minimum(speeds * excess * (1 + 1e-12), vmax), speeds)
     energy = float(np.sum(L * edge_energy_per_m_wh(speeds, kt, **kw)))
     return EcoSpeedResult(
         True, speeds, energy, float(np.sum(L / speeds)), base_e, base_t, base_e - energy, status
@@ -844,3 +854,124 @@ def _eco_problem(L, kt, vmin, vmax, Km, Kv, r, aux):
     objective = cp.Minimize(L @ per_m / 3600.0)
     cons = [v >= np.asarray(vmin), v <= np.asarray(vmax), L @ cp.inv_pos(v) <= T]
     return cp.Problem(objective, cons), v, T
+
+
+def edge_force_n(length_m, dz_m, kt_terrain_n, *, mass_kg, payload_kg, drivetrain_efficiency):
+    """Edge force term of the planner's Semantics [N].
+
+    ``Kt_edge = Kt[terrain] (m / mass_kg) cos(theta) + m g sin(theta) / eta``,
+    ``sin(theta) = dz / length_m``, ``m = mass_kg + payload_kg``, ``g = 9.80665``.
+
+    Parameters
+    ----------
+    length_m, dz_m : array_like
+        Edge length and elevation change [m].
+    kt_terrain_n : array_like
+        Flat-ground ``Kt`` of each edge's terrain [N].
+    mass_kg, payload_kg : float
+        Vehicle mass and payload [kg].
+    drivetrain_efficiency : float
+        ``eta`` [-].
+
+    Returns
+    -------
+    numpy.ndarray
+        ``Kt_edge`` [N].
+    """
+    from energy_model.tractive import GRAVITY_MPS2
+
+    L = np.asarray(length_m, dtype=float)
+    sin_t = np.asarray(dz_m, dtype=float) / L
+    cos_t = np.sqrt(np.clip(1.0 - sin_t * sin_t, 0.0, 1.0))
+    m = mass_kg + payload_kg
+    return (
+        np.asarray(kt_terrain_n, dtype=float) * (m / mass_kg) * cos_t
+        + m * GRAVITY_MPS2 * sin_t / drivetrain_efficiency
+    )
+
+
+def eco_speed_route(
+    network,
+    vehicle,
+    path: Sequence[str],
+    *,
+    deadline_s: float,
+    payload_kg: float = 0.0,
+    speed_min_mps=1.0,
+    speed_max_mps=None,
+) -> EcoSpeedResult:
+    """Eco-speed on a route of a network (see :func:`eco_speed`).
+
+    Parameters
+    ----------
+    network : planner.network.Network or anything ``load_network`` accepts
+        The network.
+    vehicle : dict or planner.models.Vehicle
+        Vehicle in the planner's JSON form.
+    path : sequence of str
+        Node ids of the route (at least two).
+    deadline_s : float
+        Largest admissible drive time [s].
+    payload_kg : float
+        Payload [kg].
+    speed_min_mps : float or array_like
+        Lower speed bound per edge [m/s].
+    speed_max_mps : float or array_like, optional
+        Upper bound per edge [m/s]; by default each edge's own speed (its speed limit), or
+        the vehicle's cruise speed where the edge has none.
+
+    Returns
+    -------
+    EcoSpeedResult
+        The baseline is the network's edge speeds (the planner's drive time and energy).
+    """
+    from .errors import NetworkFormatError, UnknownTerrain
+    from .models import Vehicle
+    from .network import load_network
+
+    net = load_network(network)
+    veh = vehicle if isinstance(vehicle, Vehicle) else Vehicle.model_validate(vehicle)
+    path = [str(p) for p in path]
+    if len(path) < 2:
+        raise ValueError("path must name at least two nodes")
+    for i, node in enumerate(path):
+        net.index_of(node, f"path[{i}]")
+    ks = []
+    for i, (u, v) in enumerate(zip(path[:-1], path[1:], strict=True)):
+        k = net.edge_index.get((u, v))
+        if k is None:
+            raise NetworkFormatError(f"path[{i}:{i + 2}]: no edge {u!r} -> {v!r}", field="path")
+        ks.append(k)
+    ks = np.asarray(ks)
+    terr = [net.terrain_names[c] for c in np.asarray(net.terrain_code)[ks]]
+    for name in terr:
+        if name not in veh.Kt:
+            raise UnknownTerrain(name, field="vehicle.Kt", known=veh.Kt)
+    base = np.asarray(net.speed_mps, dtype=float)[ks]
+    if np.any(np.isnan(base)):
+        if veh.cruise_speed_mps is None:
+            raise NetworkFormatError(
+                "vehicle.cruise_speed_mps: needed for edges without speed_mps",
+                field="vehicle.cruise_speed_mps",
+            )
+        base = np.where(np.isnan(base), veh.cruise_speed_mps, base)
+    kt = edge_force_n(
+        np.asarray(net.length_m)[ks],
+        np.asarray(net.dz_m)[ks],
+        [veh.Kt[t] for t in terr],
+        mass_kg=veh.mass_kg,
+        payload_kg=float(payload_kg),
+        drivetrain_efficiency=veh.drivetrain_efficiency,
+    )
+    return eco_speed(
+        np.asarray(net.length_m)[ks],
+        kt,
+        Km=veh.Km,
+        Kv=veh.Kv,
+        regen_efficiency=veh.regen_efficiency,
+        auxiliary_power_w=veh.auxiliary_power_w,
+        speed_min_mps=speed_min_mps,
+        speed_max_mps=base if speed_max_mps is None else speed_max_mps,
+        deadline_s=deadline_s,
+        baseline_speed_mps=base,
+    )

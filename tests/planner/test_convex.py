@@ -305,7 +305,7 @@ def test_eco_speed_matches_scipy(seed):
     v_ref, e_ref = _scipy_eco(L, kt, vmin, vmax, T, VEH)
     assert r.feasible
     np.testing.assert_allclose(r.energy_wh, e_ref, rtol=1e-5, atol=1e-6)
-    assert r.time_s <= T * (1 + 1e-6)
+    assert r.time_s <= T * (1 + 1e-12)
     base_e = np.sum(L * edge_energy_per_m_wh(base, kt, **VEH))
     np.testing.assert_allclose(r.baseline_energy_wh, base_e, rtol=1e-12)
     np.testing.assert_allclose(r.energy_saved_wh, r.baseline_energy_wh - r.energy_wh)
@@ -359,3 +359,54 @@ def test_eco_speed_rejects_bad_input(kwargs, match):
     args.update(kwargs)
     with pytest.raises(ValueError, match=match):
         eco_speed(**args)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_eco_speed_route_uses_the_semantics_edge_energy(seed):
+    """Baseline and optimal energies recomputed edge by edge with the reference formula."""
+    from planner.convex import eco_speed_route
+    from planner.models import Vehicle
+    from planner.network import load_network
+
+    from .reference import edge_energy_wh as ref_edge_energy
+
+    rng = np.random.default_rng(seed + 40)
+    q = random_query(rng)
+    net = ref_network(q["network"], q["vehicle"], q["payload_kg"])
+    pairs = [(u, v) for (u, v) in net.edges]
+    while len(q["network"]["nodes"]) < 3 or not pairs:
+        q = random_query(rng)
+        net = ref_network(q["network"], q["vehicle"], q["payload_kg"])
+        pairs = [(u, v) for (u, v) in net.edges]
+    # a route: the longest simple path from the first edge's source
+    src = pairs[0][0]
+    path = max(
+        (p for t in net.nodes if t != src for p in nx.all_simple_paths(net.graph, src, t)),
+        key=len,
+    )
+    base_t = sum(net.edges[p][1] for p in itertools.pairwise(path))
+    loaded = load_network(q["network"])
+    r = eco_speed_route(
+        loaded, q["vehicle"], path, deadline_s=1.1 * base_t, payload_kg=q["payload_kg"],
+        speed_min_mps=2.0, speed_max_mps=25.0,
+    )  # fmt: skip
+    assert r.feasible
+    base_e = sum(net.edges[p][0] for p in itertools.pairwise(path))
+    np.testing.assert_allclose(r.baseline_energy_wh, base_e, rtol=1e-9)
+    veh = Vehicle(**q["vehicle"])
+    spec = {(e["source"], e["target"]): e for e in q["network"]["edges"]}
+    z = {n["id"]: n["elevation_m"] for n in q["network"]["nodes"]}
+    again = sum(
+        ref_edge_energy(
+            spec[(a, b)]["length_m"],
+            z[b] - z[a],
+            veh.Kt[spec[(a, b)]["terrain"]],
+            v,
+            veh,
+            q["payload_kg"],
+        )  # fmt: skip
+        for (a, b), v in zip(itertools.pairwise(path), r.speed_mps, strict=True)
+    )
+    np.testing.assert_allclose(r.energy_wh, again, rtol=1e-9)
+    assert r.time_s <= 1.1 * base_t * (1 + 1e-12)
+    assert r.energy_saved_wh >= -1e-6  # the baseline speeds are feasible: no loss
