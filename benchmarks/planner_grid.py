@@ -67,7 +67,7 @@ def main(argv=None) -> int:
         print(f"grid generator not found: {args.grid_script}", file=sys.stderr)
         return 2
 
-    from planner import _kernels, load_network, plan
+    from planner import _kernels, _kernels_search, load_network, plan
 
     gen = _load_generator(args.grid_script)
     t0 = time.perf_counter()
@@ -102,6 +102,7 @@ def main(argv=None) -> int:
     # warm-up: compile / load cached kernels, fill the per-network energy cache
     tw = time.perf_counter()
     _kernels.warm_up()
+    _kernels_search.warm_up()
     for kind in kinds:
         for o, d in pairs[:3]:
             plan(query(kind, o, d), network=net)
@@ -143,10 +144,13 @@ def main(argv=None) -> int:
     for kind in kinds:
         results[kind]["ratio_p50_to_networkx"] = results[kind]["p50_ms"] / nx_p50
         results[kind]["ratio_p95_to_networkx"] = results[kind]["p95_ms"] / nx_p95
-    # sanity: the time-optimal drive time without battery limits equals networkx's path time
+    # sanity: no planner route drives faster than networkx's fastest path, and without
+    # charging the time-optimal answer is exactly as fast
     mismatch = 0
     for a, t_nx in zip(answers["time"], nx_time, strict=False):
-        if a.feasible and a.total_time_s > t_nx * (1 + 1e-9) + 1e-6:
+        if a.feasible and a.drive_time_s < t_nx * (1 - 1e-9) - 1e-6:
+            mismatch += 1
+        if a.feasible and not a.charging_stops and abs(a.total_time_s - t_nx) > 1e-6 * t_nx:
             mismatch += 1
     out = {
         "n": args.n,
@@ -159,7 +163,7 @@ def main(argv=None) -> int:
         "warm_up_s": warm_s,
         "jit_excluded": True,
         "results": results,
-        "time_slower_than_networkx_path": mismatch,
+        "time_mismatch_vs_networkx": mismatch,
         "reference_compass_ms": COMPASS_MS.get(args.n),
     }
     ref = COMPASS_MS.get(args.n)

@@ -6,6 +6,8 @@ the next edge on a best path and the settle order.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -226,33 +228,89 @@ def tree_requirements(next_edge, edge_target, e, dest, smin, cap, n):
 
 
 @njit(cache=True)
-def least_start_requirement(edge_source, edge_target, e, is_charger, dest, smin, cap, n, max_iter):
+def least_start_requirement(in_indptr, in_edges, edge_source, e, is_charger, dest, smin, cap, n):
     """Least SoC at each node from which ``dest`` is reachable with charging allowed.
 
     Fixed point of ``need(v) = min over edges (v, w) of max(smin, need(w) + e)`` (an edge is
     usable only if ``need(w) <= cap``), ``need(dest) = smin``, and at a charger node
-    ``need(v) = smin`` whenever ``need(v) <= cap`` (it can charge up to ``cap``).
+    ``need(v) = smin`` whenever ``need(v) <= cap`` (it can charge up to ``cap``); solved by a
+    queue-based Bellman-Ford on the reverse graph (values only decrease, bounded below by smin).
     """
     need = np.full(n, np.inf)
     need[dest] = smin
-    m = edge_source.shape[0]
-    for _ in range(max_iter):
-        changed = False
-        for k in range(m):
-            w = edge_target[k]
-            nw = need[w]
-            if nw > cap:
-                continue
+    inq = np.zeros(n, dtype=np.bool_)
+    cnt = np.zeros(n, dtype=np.int64)
+    qcap = n + 1
+    q = np.empty(qcap, dtype=np.int64)
+    head = 0
+    tail = 0
+    qn = 1
+    q[0] = dest
+    tail = 1
+    inq[dest] = True
+    while qn > 0:
+        w = q[head]
+        head = (head + 1) % qcap
+        qn -= 1
+        inq[w] = False
+        nw = need[w]
+        if nw > cap:
+            continue
+        for j in range(in_indptr[w], in_indptr[w + 1]):
+            k = in_edges[j]
             u = edge_source[k]
             cand = max(smin, nw + e[k])
             if is_charger[u] and cand <= cap:
                 cand = smin
-            if cand < need[u] - 1e-12:
+            if cand < need[u] - 1e-12 * (1.0 + abs(cand)):
                 need[u] = cand
-                changed = True
-        if not changed:
-            break
+                if not inq[u]:
+                    cnt[u] += 1
+                    if cnt[u] > 4 * n:
+                        return need
+                    inq[u] = True
+                    q[tail] = u
+                    tail = (tail + 1) % qcap
+                    qn += 1
     return need
+
+
+@njit(cache=True)
+def reverse_astar(in_indptr, in_edges, edge_source, weight, dest, origin, x, y, scale, n):
+    """Reverse A* from ``dest`` until ``origin`` is settled, with the consistent bound
+    ``scale * |p(v) - p(origin)|`` (``scale`` [s/m] no more than any edge's time per metre of
+    straight-line distance). Returns ``(cost, next_edge)``; ``next_edge`` is valid along the
+    best path from ``origin``."""
+    m = edge_source.shape[0]
+    g = np.full(n, np.inf)
+    next_edge = np.full(n, -1, dtype=np.int64)
+    done = np.zeros(n, dtype=np.bool_)
+    hk = np.empty(m + 1)
+    hv = np.empty(m + 1, dtype=np.int64)
+    size = 0
+    g[dest] = 0.0
+    xo = x[origin]
+    yo = y[origin]
+    h0 = scale * math.sqrt((x[dest] - xo) ** 2 + (y[dest] - yo) ** 2)
+    size = _heap_push(hk, hv, size, h0, dest)
+    while size > 0:
+        f, v, size = _heap_pop(hk, hv, size)
+        if done[v]:
+            continue
+        done[v] = True
+        if v == origin:
+            return g[v], next_edge
+        gv = g[v]
+        for j in range(in_indptr[v], in_indptr[v + 1]):
+            e = in_edges[j]
+            u = edge_source[e]
+            nd = gv + weight[e]
+            if nd < g[u]:
+                g[u] = nd
+                next_edge[u] = e
+                hu = scale * math.sqrt((x[u] - xo) ** 2 + (y[u] - yo) ** 2)
+                size = _heap_push(hk, hv, size, nd + hu, u)
+    return np.inf, next_edge
 
 
 def warm_up() -> None:
@@ -266,4 +324,8 @@ def warm_up() -> None:
     reverse_dijkstra_multi(in_indptr, in_edges, src, w, d, 2)
     reverse_lex_spfa(in_indptr, in_edges, src, dst, w, w, 1, 2, 1e-9)
     tree_requirements(nxt, dst, w, 1, 0.0, 10.0, 2)
-    least_start_requirement(src, dst, w, np.zeros(2, dtype=np.bool_), 1, 0.0, 10.0, 2, 4)
+    least_start_requirement(
+        in_indptr, in_edges, src, w, np.zeros(2, dtype=np.bool_), 1, 0.0, 10.0, 2
+    )
+    xy = np.zeros(2)
+    reverse_astar(in_indptr, in_edges, src, w, 1, 0, xy, xy, 0.0, 2)

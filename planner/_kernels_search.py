@@ -635,3 +635,40 @@ def label_search(
                 hk2[p], hk2[i] = hk2[i], hk2[p]
                 hv[p], hv[i] = hv[i], hv[p]
                 i = p
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) the label search on a two-node network."""
+    from .models import Battery
+    from .network import load_network
+    from .search import plan
+
+    net = load_network(
+        {
+            "nodes": [{"id": "a", "x_m": 0.0, "y_m": 0.0}, {"id": "b", "x_m": 1000.0, "y_m": 0.0}],
+            "edges": [
+                {"source": "a", "target": "b", "terrain": "t", "speed_mps": 10.0},
+                {"source": "b", "target": "a", "terrain": "t", "speed_mps": 10.0},
+            ],
+            "chargers": [{"node": "a", "power_w": 1000.0}],
+        }
+    )
+    vehicle = {
+        "Km": 0.0,
+        "Kv": 0.0,
+        "Kt": {"t": 300.0},
+        "mass_kg": 1000.0,
+        "drivetrain_efficiency": 0.9,
+    }
+    battery = Battery(capacity_wh=200.0, soc_initial=0.1, soc_min=0.0, soc_max=1.0)
+    for objective in ("time", "energy"):
+        plan(
+            {
+                "vehicle": vehicle,
+                "battery": battery.model_dump(),
+                "origin": "a",
+                "destination": "b",
+                "objective": objective,
+            },
+            network=net,
+        )

@@ -134,6 +134,20 @@ def _charger_arrays(net: Network, chargers: list, capacity_wh: float):
     return cache[key]
 
 
+def _astar_scale(net: Network, tau: np.ndarray) -> float:
+    """Largest ``c`` [s/m] with ``c * straight_line_m <= time_s`` on every edge: ``c`` times
+    the straight-line distance is then a consistent lower bound on travel time."""
+    key = ("astar_scale", id(tau))
+    cache = net.cache()
+    if key not in cache:
+        src, dst = net.edge_source, net.edge_target
+        dist = np.hypot(net.x_m[dst] - net.x_m[src], net.y_m[dst] - net.y_m[src])
+        pos = dist > 0
+        scale = float(np.min(tau[pos] / dist[pos])) if np.any(pos) else 0.0
+        cache[key] = (tau, max(0.0, scale * (1.0 - 1e-12)))
+    return cache[key][1]
+
+
 def _reverse_time(net: Network, tau: np.ndarray, d: int):
     return K.reverse_dijkstra(net.in_indptr, net.in_edges, net.edge_source, tau, d, net.n_nodes)
 
@@ -791,6 +805,38 @@ def plan(query, network=None, *, observations=None, engine: str = "compiled") ->
         raise NetworkFormatError(
             f"engine: expected 'compiled' or 'python', got {engine!r}", field="engine"
         )
+    if q.objective == "time":
+        # fastest path by reverse A*; if the battery carries it without charging, it is optimal
+        cost, nxt = K.reverse_astar(
+            net.in_indptr,
+            net.in_edges,
+            net.edge_source,
+            tau,
+            d,
+            o,
+            net.x_m,
+            net.y_m,
+            _astar_scale(net, tau),
+            net.n_nodes,
+        )
+        if cost == _INF:
+            return Answer(
+                feasible=False,
+                reason=f"unreachable: no path from {q.origin!r} to {q.destination!r}",
+                unreachable=True,
+            )
+        edges, v, s, cap = [], o, s0, battery.soc_max * C
+        ok = True
+        while v != d:
+            k = int(nxt[v])
+            edges.append(k)
+            s = min(s - float(e[k]), cap)
+            ok = ok and s >= smin
+            v = int(net.edge_target[k])
+        if ok:
+            sim = simulate_walk(net, e, tau, chargers, battery, edges, {})
+            if sim["feasible"]:
+                return _answer_from_sim(net, sim, battery, sim["nodes"], "time-optimal (exact)")
     S = _Search(net, e, tau, chargers, battery, o, d, q.objective, engine)
     if not S.prepare():
         return Answer(
@@ -841,15 +887,15 @@ def _infeasible_energy(net, e, chargers, battery, o, d, why) -> Answer:
     smin, cap, s0 = battery.soc_min * C, battery.soc_max * C, battery.soc_initial * C
     is_ch = np.array([c is not None for c in chargers], dtype=np.bool_)
     need = K.least_start_requirement(
+        net.in_indptr,
+        net.in_edges,
         net.edge_source,
-        net.edge_target,
         np.asarray(e, float),
         is_ch,
         d,
         smin,
         cap,
         net.n_nodes,
-        net.n_nodes + 1,
     )
     if o == d:
         need_o = smin
