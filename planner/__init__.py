@@ -25,6 +25,12 @@ _EXPORTS = {
     "load_network": "network",
     "Network": "network",
     "plan": "search",
+    "simulate_walk": "search",
+    "edge_energy_wh": "energy",
+    "edge_time_s": "energy",
+    "charge_time_s": "energy",
+    "ChargeCurve": "energy",
+    "ChargerInfo": "network",
     # benchmark grid generator
     "grid_network": "grid",
     "grid_queries": "grid",
