@@ -224,6 +224,27 @@ def _grade(trace: Trace, distance: np.ndarray, grade_window_m: float) -> np.ndar
     return grade_from_elevation(distance, trace.elevation_m, window_m=grade_window_m)
 
 
+def _check_schedule(schedule) -> tuple:
+    """``((max_speed_mps, Qa), ...)`` with increasing bounds, the last one infinite."""
+    try:
+        pairs = tuple((float(u), q) for u, q in schedule)
+    except (TypeError, ValueError):
+        raise ValueError(
+            "acceleration_Q must be an integer >= 2, None, or a sequence of "
+            f"(max_speed_mps, Qa) pairs; got {schedule!r}"
+        ) from None
+    if not pairs:
+        raise ValueError("acceleration_Q schedule is empty")
+    bounds = [u for u, _ in pairs]
+    if any(b <= a for a, b in zip(bounds[:-1], bounds[1:], strict=True)) or bounds[-1] != np.inf:
+        raise ValueError(
+            f"acceleration_Q schedule bounds must increase and end with inf [m/s], got {bounds!r}"
+        )
+    for _, q in pairs:
+        _check_queue_arg("acceleration_Q schedule entry", q, 2)
+    return tuple((u, int(q)) for u, q in pairs)
+
+
 def _check_queue_arg(label: str, Q, minimum: int):
     if Q is None:
         return None
@@ -236,12 +257,13 @@ def gnss_kinematics(
     trace: Trace,
     *,
     Q: int | None = None,
-    acceleration_Q: int | None = None,
+    acceleration_Q=None,
     gnss_lag_s: float = 0.0,
     repair_glitches: bool = True,
     glitch_threshold: float = 3.0,
     grade_window_m: float = 100.0,
     target_velocity_variance: float = 1.0,
+    target_acceleration_variance: float | None = None,
 ) -> GnssKinematics:
     """Speed, acceleration and grade from positions, elevation and time only.
 
@@ -254,8 +276,10 @@ def gnss_kinematics(
     Q : int, optional
         Velocity queue size; by default :func:`energy_model.noise.auto_queue_size` on the
         along-track distance with ``target_velocity_variance`` [-].
-    acceleration_Q : int, optional
-        Acceleration queue size (>= 2); by default ``max(Q, 2)`` [-].
+    acceleration_Q : int or sequence of (float, int), optional
+        Acceleration queue size (>= 2); by default ``max(Q, 2)`` [-]. A sequence
+        ``((v1, Qa1), (v2, Qa2), ..., (inf, Qak))`` selects the queue per sample by the
+        estimated speed: ``Qa1`` below ``v1`` [m/s], ``Qa2`` from ``v1`` to ``v2``, and so on.
     gnss_lag_s : float
         Latency of the positions: fix ``k`` is placed at ``time_s[k] - gnss_lag_s`` [s].
     repair_glitches : bool
@@ -266,6 +290,10 @@ def gnss_kinematics(
         Elevation smoothing length along the path [m].
     target_velocity_variance : float
         Target of the automatic queue choice [(m/s)^2].
+    target_acceleration_variance : float, optional
+        With ``acceleration_Q`` omitted: choose the smallest acceleration queue whose
+        predicted variance under the estimated noise (white + random walk, see
+        :func:`_acceleration_sigma`) is at most this [(m/s^2)^2]. Omitted: ``max(Q, 2)``.
 
     Returns
     -------
@@ -278,7 +306,16 @@ def gnss_kinematics(
 
     trace = _check_trace(trace)
     Q = _check_queue_arg("Q", Q, 1)
-    Qa = _check_queue_arg("acceleration_Q", acceleration_Q, 2)
+    schedule = None
+    if acceleration_Q is not None and not isinstance(acceleration_Q, (int, np.integer)):
+        schedule = _check_schedule(acceleration_Q)
+        if target_acceleration_variance is not None:
+            raise ValueError(
+                "give either an acceleration_Q schedule or target_acceleration_variance"
+            )
+        Qa = None
+    else:
+        Qa = _check_queue_arg("acceleration_Q", acceleration_Q, 2)
     lag = float(gnss_lag_s)
     if not np.isfinite(lag) or abs(lag) > 10:
         raise ValueError(f"gnss_lag_s must be finite and within +-10 s, got {gnss_lag_s!r}")
@@ -312,14 +349,41 @@ def gnss_kinematics(
     if Q is None:
         Q, _ = auto_queue_size(s_grid, dt, target_velocity_variance, max_window=min(12, m - 1))
     Q = min(Q, m - 1)
+    if Qa is None and target_acceleration_variance is not None:
+        target_a = float(target_acceleration_variance)
+        if not np.isfinite(target_a) or target_a <= 0:
+            raise ValueError(
+                "target_acceleration_variance must be positive, got "
+                f"{target_acceleration_variance!r}"
+            )
+        Qa = 2
+        while Qa < m - 1 and _acceleration_sigma(noise, Qa, dt) ** 2 > target_a:
+            Qa += 1
     Qa = max(Q, 2) if Qa is None else Qa
-    Qa = min(Qa, m - 1)
     v = velocity_series(s_grid, dt, Q)
-    a = acceleration_series(s_grid, dt, Qa) if Qa >= 2 else np.zeros_like(s_grid)
     # Refer each estimate to its queue centre, then sample at the trace times. Outside the
     # span of the fixes the vehicle stands (held position before the first / after the last).
     speed = np.maximum(np.interp(t, grid - Q * dt / 2.0, v, left=0.0, right=0.0), 0.0)
-    acc = np.interp(t, grid - Qa * dt / 2.0, a, left=0.0, right=0.0)
+
+    def acc_at_trace(q):
+        q = min(q, m - 1)
+        a = acceleration_series(s_grid, dt, q)
+        return np.interp(t, grid - q * dt / 2.0, a, left=0.0, right=0.0)
+
+    if schedule is None:
+        Qa = min(Qa, m - 1)
+        acc = acc_at_trace(Qa)
+    else:
+        # Speed-banded queue: timing jitter of the fixes makes the along-track error grow
+        # with speed, so faster samples take a longer acceleration queue.
+        acc = np.zeros(n)
+        lower = -np.inf
+        for upper, q in schedule:
+            band = (speed >= lower) & (speed < upper)
+            if band.any():
+                acc[band] = acc_at_trace(q)[band]
+            lower = upper
+        Qa = min(max(q for _, q in schedule), m - 1)
     dist = np.interp(t, grid, s_grid)
     slope = _grade(trace, dist, grade_window_m)
     sigma_v = float(np.sqrt(noise.velocity_variance(Q)))
@@ -391,12 +455,13 @@ def estimate_trip_energy(
     *,
     method: str = "proposed",
     Q: int | None = None,
-    acceleration_Q: int | None = None,
+    acceleration_Q=None,
     gnss_lag_s: float = 0.0,
     repair_glitches: bool = True,
     glitch_threshold: float = 3.0,
     grade_window_m: float = 100.0,
     target_velocity_variance: float = 1.0,
+    target_acceleration_variance: float | None = None,
 ) -> TripEstimate:
     """Trip energy [Wh] and average power [W] from GNSS alone and a calibrated vehicle.
 
@@ -419,7 +484,7 @@ def estimate_trip_energy(
     Q : int, optional
         Velocity queue size; automatic (noise estimate, Algorithm 1) when omitted.
     acceleration_Q, gnss_lag_s, repair_glitches, glitch_threshold, grade_window_m,
-    target_velocity_variance
+    target_velocity_variance, target_acceleration_variance
         As in :func:`gnss_kinematics`.
 
     Returns
@@ -446,6 +511,7 @@ def estimate_trip_energy(
             glitch_threshold=glitch_threshold,
             grade_window_m=grade_window_m,
             target_velocity_variance=target_velocity_variance,
+            target_acceleration_variance=target_acceleration_variance,
         )
     return energy_from_kinematics(kin, model, method)
 

@@ -41,8 +41,12 @@ __all__ = ["validate_motives", "DEFAULT_Q_CANDIDATES", "DEFAULT_GLITCH_CANDIDATE
 
 # Velocity queue sizes; None = automatic per trip (noise estimate + Algorithm 1, target
 # 1 (m/s)^2). The trip energy is far more sensitive to the acceleration queue.
-DEFAULT_Q_CANDIDATES = (2, 4, None)
-DEFAULT_QA_CANDIDATES = (4, 5, 6, 8)
+DEFAULT_Q_CANDIDATES = (2, None)
+# Acceleration queues: fixed, or banded by speed (below 8 m/s, 8-18 m/s, above 18 m/s).
+_BANDS = (8.0, 18.0, float("inf"))
+DEFAULT_QA_CANDIDATES = (4, 5, 6, 8) + tuple(
+    tuple(zip(_BANDS, qs, strict=True)) for qs in ((4, 6, 10), (4, 6, 12), (4, 7, 10), (5, 6, 8))
+)
 # None = no glitch filter; a number = Hampel threshold in scaled MADs.
 DEFAULT_GLITCH_CANDIDATES = (None, 1.0)
 MAIN_METHODS = ("gnss_proposed", "gnss_two_point", "gnss_unbiased", "can_speed", "wh_per_km")
@@ -107,8 +111,10 @@ def validate_motives(
     q_candidates : sequence of (int or None)
         Velocity queue sizes the training folds choose from (None: automatic per trip,
         :func:`energy_model.noise.auto_queue_size`).
-    qa_candidates : sequence of int
-        Acceleration queue sizes the training folds choose from (>= 2).
+    qa_candidates : sequence of (int or schedule)
+        Acceleration queues the training folds choose from: sizes >= 2, or speed-banded
+        schedules ``((max_speed_mps, Qa), ..., (inf, Qa))`` (see
+        :func:`energy_model.trip_energy.gnss_kinematics`).
     glitch_candidates : sequence of (float or None)
         Timing-glitch filter settings the training folds choose from.
     gnss_lag_s : float
@@ -153,9 +159,12 @@ def validate_motives(
     q_candidates = tuple(None if q is None else int(q) for q in q_candidates)
     if not q_candidates or any(q is not None and q < 1 for q in q_candidates):
         raise ValueError(f"q_candidates must be positive integers or None, got {q_candidates!r}")
-    qa_candidates = tuple(int(q) for q in qa_candidates)
-    if not qa_candidates or min(qa_candidates) < 2:
-        raise ValueError(f"qa_candidates must be integers >= 2, got {qa_candidates!r}")
+    qa_candidates = tuple(
+        int(q) if isinstance(q, (int, np.integer)) else tuple(tuple(p) for p in q)
+        for q in qa_candidates
+    )
+    if not qa_candidates or any(isinstance(q, int) and q < 2 for q in qa_candidates):
+        raise ValueError(f"qa_candidates must be integers >= 2 or schedules, got {qa_candidates!r}")
     glitch_candidates = tuple(glitch_candidates)
     if not glitch_candidates:
         raise ValueError("glitch_candidates is empty")
@@ -315,7 +324,9 @@ def validate_motives(
             "gnss_lag_s": float(gnss_lag_s),
             "grade_window_m": float(grade_window_m),
             "q_candidates": list(q_candidates),
-            "qa_candidates": list(qa_candidates),
+            "qa_candidates": [
+                _setting_dict((None, q, None))["acceleration_Q"] for q in qa_candidates
+            ],
             "glitch_candidates": list(glitch_candidates),
             "calibration": "road trips of the training folds, CAN speed, mass fixed 1919 kg",
             "selection": "Q, Qa and glitch filter per fold by mean accuracy on training trips",
@@ -329,6 +340,8 @@ def validate_motives(
 
 def _setting_dict(setting) -> dict:
     q, qa, glitch = setting
+    if not isinstance(qa, int):
+        qa = [[None if u == float("inf") else u, k] for u, k in qa]
     return {"Q": "auto" if q is None else q, "acceleration_Q": qa, "glitch_threshold": glitch}
 
 

@@ -231,3 +231,43 @@ def test_real_distance_matches_manifest(motives_dir):
     for tid in SCORED:
         d = gnss_distance_m(read_motives_trip(files[tid]))
         assert_allclose(d, manifest[tid]["distance_m_gnss_1hz"], rtol=2e-3)
+
+
+def test_speed_banded_acceleration_queue():
+    trace, _, _ = _trip(8)
+    inf = float("inf")
+    same = gnss_kinematics(trace, Q=2, acceleration_Q=((8.0, 6), (inf, 6)))
+    fixed6 = gnss_kinematics(trace, Q=2, acceleration_Q=6)
+    assert np.array_equal(same.acceleration_mps2, fixed6.acceleration_mps2)
+    banded = gnss_kinematics(trace, Q=2, acceleration_Q=((8.0, 4), (18.0, 6), (inf, 10)))
+    k4 = gnss_kinematics(trace, Q=2, acceleration_Q=4)
+    k10 = gnss_kinematics(trace, Q=2, acceleration_Q=10)
+    v = banded.speed_mps
+    assert np.any(v < 8) and np.any(v >= 18)
+    assert np.array_equal(banded.acceleration_mps2[v < 8], k4.acceleration_mps2[v < 8])
+    mid = (v >= 8) & (v < 18)
+    assert np.array_equal(banded.acceleration_mps2[mid], fixed6.acceleration_mps2[mid])
+    assert np.array_equal(banded.acceleration_mps2[v >= 18], k10.acceleration_mps2[v >= 18])
+    for bad in (((8.0, 4),), ((8.0, 4), (5.0, 6), (inf, 8)), ((inf, 1),), "x"):
+        with pytest.raises(ValueError, match="acceleration_Q"):
+            gnss_kinematics(trace, acceleration_Q=bad)
+
+
+def test_acceleration_queue_from_variance_target():
+    from energy_model.noise import estimate_position_noise
+    from energy_model.trip_energy import _acceleration_sigma
+
+    trace, _, _ = _trip(9)
+    k = gnss_kinematics(trace, Q=2, target_acceleration_variance=0.05, repair_glitches=False)
+    # Recompute the noise on the same along-track grid and check the choice is the smallest.
+    grid_s = np.interp(
+        np.arange(trace.time_s[0], trace.time_s[-1] + 1),
+        trace.time_s,
+        k.distance_m,
+    )
+    noise = estimate_position_noise(grid_s, 1.0, max_window=12)
+    assert _acceleration_sigma(noise, k.acceleration_Q, 1.0) ** 2 <= 0.05 * 1.05
+    if k.acceleration_Q > 2:
+        assert _acceleration_sigma(noise, k.acceleration_Q - 1, 1.0) ** 2 > 0.05 * 0.95
+    with pytest.raises(ValueError, match="target_acceleration_variance"):
+        gnss_kinematics(trace, target_acceleration_variance=-1.0)
