@@ -540,8 +540,19 @@ def recompute_answer(answer: dict, net: RefNetwork, battery: Battery, origin, de
 TERRAIN_KT = {"road": 300.0, "track": 520.0}
 
 
-def random_query(rng: np.random.Generator) -> dict:
-    """A random small query: up to 8 nodes, hills, regeneration, chargers, tight batteries."""
+def random_query(
+    rng: np.random.Generator,
+    *,
+    charger_counts=(0, 1, 1, 1, 2, 2),
+    usable_range=(0.9, 2.5),
+    p_curved=0.4,
+) -> dict:
+    """A random small query: up to 8 nodes, hills, regeneration, chargers, tight batteries.
+
+    ``charger_counts`` is drawn from for the number of chargers, ``usable_range`` scales the
+    usable battery window to the least route energy, ``p_curved`` is the chance that a
+    one-charger network's charger has a power curve.
+    """
     n = int(rng.integers(2, 9))
     xy = rng.uniform(0, 2500.0, size=(n, 2))
     z = rng.uniform(0, 120.0, size=n) * (rng.random() < 0.8)
@@ -572,9 +583,9 @@ def random_query(rng: np.random.Generator) -> dict:
             if speed is not None:
                 edge["speed_mps"] = speed
             edges.append(edge)
-    n_ch = int(rng.choice([0, 1, 1, 1, 2, 2])) if n > 1 else 0
+    n_ch = int(rng.choice(list(charger_counts))) if n > 1 else 0
     ch_nodes = rng.choice(n, size=min(n_ch, n), replace=False)
-    curved = n_ch == 1 and rng.random() < 0.4
+    curved = n_ch == 1 and rng.random() < p_curved
     chargers = []
     for c in ch_nodes:
         p = float(rng.uniform(5e3, 60e3))
@@ -616,7 +627,7 @@ def random_query(rng: np.random.Generator) -> dict:
     except nx.NetworkXNoPath:
         need = 200.0
     need = max(need, 20.0)
-    usable = float(rng.uniform(0.9, 2.5)) * need
+    usable = float(rng.uniform(*usable_range)) * need
     capacity = usable / (soc_max - soc_min)
     soc_initial = min(1.0, soc_min + float(rng.uniform(0.4, 1.4)) * need / capacity)
     query["battery"] = {

@@ -283,3 +283,133 @@ def test_answer_replays_independently(seed):
     for stop in ans["charging_stops"]:
         assert bat.soc_min - 1e-6 <= stop["soc_arrival"] <= stop["soc_departure"]
         assert stop["soc_departure"] <= max(bat.soc_max, stop["soc_arrival"]) + 1e-6
+
+
+def _stress_cases(n, seed):
+    rng = np.random.default_rng(seed)
+    out = []
+    while len(out) < n:
+        q = random_query(rng, charger_counts=(2, 3, 3), usable_range=(0.3, 1.0))
+        net = ref_network(q["network"], q["vehicle"], q["payload_kg"])
+        bat = Battery(**q["battery"])
+        try:
+            ref = brute_force(net, bat, q["origin"], q["destination"], q["objective"])
+        except TooManyWalks:  # pragma: no cover
+            continue
+        out.append((q, net, bat, ref))
+    return out
+
+
+def test_planner_equals_brute_force_with_many_chargers_and_small_batteries():
+    """Two or three chargers, usable window 0.3-1x the least route energy: several stops."""
+    cases = _stress_cases(300, SEED + 1)
+    assert sum(len(r.best.stops()) >= 2 for *_, r in cases if r.feasible) >= 5
+    bad, _, _ = _planner_disagreements(cases)
+    assert not bad, _describe(bad)
+
+
+# The smallest disagreement found by the stress set: the battery starts above soc_max at an
+# origin charger; charging 69.7 Wh at n1 (48.7 kW) reaches n3 with exactly the reserve.
+START_ABOVE_CAP = {
+    "network": {
+        "nodes": [
+            {
+                "id": "n0",
+                "x_m": 1909.5399186061138,
+                "y_m": 195.0823254154016,
+                "elevation_m": 16.616103563614427,
+            },
+            {
+                "id": "n1",
+                "x_m": 1869.6523285051433,
+                "y_m": 1444.1488173422013,
+                "elevation_m": 15.112616253949671,
+            },
+            {
+                "id": "n2",
+                "x_m": 2056.5210100375293,
+                "y_m": 1451.0064524233785,
+                "elevation_m": 107.61889114080545,
+            },
+            {
+                "id": "n3",
+                "x_m": 1116.2172255627934,
+                "y_m": 1666.287642802276,
+                "elevation_m": 34.6496696033956,
+            },
+        ],
+        "edges": [
+            {
+                "source": "n0",
+                "target": "n1",
+                "length_m": 1333.9925782626665,
+                "terrain": "track",
+                "speed_mps": 15.26787893832785,
+            },
+            {
+                "source": "n1",
+                "target": "n0",
+                "length_m": 1333.9925782626665,
+                "terrain": "track",
+                "speed_mps": 15.26787893832785,
+            },
+            {
+                "source": "n1",
+                "target": "n2",
+                "length_m": 740.0501990948462,
+                "terrain": "track",
+                "speed_mps": 14.371167524123292,
+            },
+            {
+                "source": "n1",
+                "target": "n3",
+                "length_m": 813.3075340038106,
+                "terrain": "road",
+                "speed_mps": 14.896400466935052,
+            },
+            {
+                "source": "n3",
+                "target": "n1",
+                "length_m": 813.3075340038106,
+                "terrain": "road",
+                "speed_mps": 14.896400466935052,
+            },
+        ],
+        "chargers": [
+            {"node": "n1", "power_w": 48684.77312142202},
+            {"node": "n3", "power_w": 12732.002688065617},
+            {"node": "n0", "power_w": 56827.03572814908},
+        ],
+    },
+    "vehicle": {
+        "Km": 0.0001855506887238975,
+        "Kv": 0.39386760642178653,
+        "Kt": {"road": 712.7260132617156, "track": 1235.391756320307},
+        "mass_kg": 4751.506755078104,
+        "drivetrain_efficiency": 0.9080456609357793,
+        "regen_efficiency": 0.0,
+        "auxiliary_power_w": 101.37886557922408,
+        "cruise_speed_mps": 12.513097045147061,
+    },
+    "origin": "n0",
+    "destination": "n3",
+    "objective": "time",
+    "payload_kg": 949.5041382661394,
+    "battery": {
+        "capacity_wh": 1209.7375391347605,
+        "soc_initial": 0.9806531442980797,
+        "soc_min": 0.09979701783389644,
+        "soc_max": 0.9114347822688498,
+    },
+}
+
+
+def test_start_above_soc_max_at_an_origin_charger():
+    q = START_ABOVE_CAP
+    net = ref_network(q["network"], q["vehicle"], q["payload_kg"])
+    bat = Battery(**q["battery"])
+    ref = brute_force(net, bat, q["origin"], q["destination"], q["objective"])
+    assert ref.feasible and ref.best.walk == ["n0", "n1", "n3"]
+    np.testing.assert_allclose(ref.best.charge_wh[1], 69.6719, atol=1e-3)
+    bad, _, _ = _planner_disagreements([(q, net, bat, ref)])
+    assert not bad, _describe(bad)
