@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 from numpy.testing import assert_allclose
 from scipy.optimize import linprog
 
@@ -476,3 +478,109 @@ def test_errors_and_unreachable():
         "soc_final",
         "reason",
     }
+
+
+def with_curves(net, seed):
+    """The same network with every charger given a tapering curve."""
+    rng = np.random.default_rng(seed)
+    data = {
+        "nodes": [
+            {
+                "id": v,
+                "x_m": net.graph.nodes[v]["x_m"],
+                "y_m": net.graph.nodes[v]["y_m"],
+                "elevation_m": net.graph.nodes[v]["elevation_m"],
+            }
+            for v in net.node_ids
+        ],
+        "edges": [
+            {
+                "source": a,
+                "target": b,
+                **{k: net.graph.edges[a, b][k] for k in ("length_m", "terrain", "speed_mps")},
+            }
+            for a, b in net.edge_keys
+        ],
+        "chargers": [
+            {
+                "node": c.node,
+                "power_w": c.power_w,
+                "curve": [
+                    [0.0, c.power_w],
+                    [float(rng.uniform(0.3, 0.7)), c.power_w],
+                    [1.0, c.power_w * float(rng.uniform(0.1, 0.5))],
+                ],
+            }
+            for c in net.chargers.values()
+        ],
+    }
+    return load_network(data)
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    seed=st.integers(0, 10_000),
+    tight=st.booleans(),
+    curved=st.booleans(),
+    objective=st.sampled_from(["time", "energy"]),
+)
+def test_compiled_search_equals_python_reference(seed, tight, curved, objective):
+    net, battery, o, d = random_case(seed, tight)
+    if curved:
+        net = with_curves(net, seed)
+    q = {
+        "vehicle": VEHICLE,
+        "battery": battery,
+        "origin": o,
+        "destination": d,
+        "objective": objective,
+    }
+    a = plan(q, network=net, engine="python")
+    b = plan(q, network=net)
+    assert a.feasible == b.feasible
+    if a.feasible:
+        replay(net, b, battery, objective)
+        assert_allclose(b.total_time_s, a.total_time_s, rtol=1e-9)
+        assert_allclose(b.energy_wh, a.energy_wh, rtol=1e-9, atol=1e-6)
+    else:
+        assert a.reason == b.reason
+
+
+class DoubleEdge:
+    """Observation store stand-in: doubles one edge's energy."""
+
+    def __init__(self, edge):
+        self.edge = edge
+        self.calls = 0
+
+    def apply(self, network, energy_wh, payload_kg):
+        self.calls += 1
+        out = np.array(energy_wh, dtype=float)
+        out[network.edge_index[self.edge]] *= 2.0
+        return out
+
+
+def test_observations_adjust_edge_energies():
+    net = load_network(
+        {
+            "nodes": [
+                {"id": "a", "x_m": 0.0, "y_m": 0.0},
+                {"id": "b", "x_m": 1000.0, "y_m": 0.0},
+                {"id": "c", "x_m": 500.0, "y_m": 400.0},
+            ],
+            "edges": [
+                {"source": "a", "target": "b", "terrain": "road", "speed_mps": 10.0},
+                {"source": "a", "target": "c", "terrain": "road", "speed_mps": 10.0},
+                {"source": "c", "target": "b", "terrain": "road", "speed_mps": 10.0},
+            ],
+        }
+    )
+    bat = {"capacity_wh": 5000.0, "soc_initial": 0.9}
+    base = plan(query("a", "b", bat, "energy"), network=net)
+    assert base.path == ["a", "b"]
+    obs = DoubleEdge(("a", "b"))
+    ans = plan(query("a", "b", bat, "energy"), network=net, observations=obs)
+    assert obs.calls == 1 and ans.path == ["a", "c", "b"]
+    e = edge_energy_wh(net, VEHICLE)
+    assert_allclose(ans.energy_wh, e[1] + e[2])
+    assert plan(query("a", "b", bat, "energy"), network=net).path == ["a", "b"]  # cache intact
