@@ -149,6 +149,15 @@ def _planner_disagreements(cases):
                             theirs = min(theirs, own_cost)
                     if not _close(mine, theirs, C if obj == "energy" else 1.0):
                         problem = f"{obj} {mine} differs from brute force {theirs}"
+                    elif (
+                        obj == "energy"
+                        and math.isclose(mine, ref.best.energy_wh, rel_tol=1e-6, abs_tol=1e-6 * C)
+                        and rec["total_time_s"] > ref.best.total_time_s * (1 + REL) + 1e-6
+                    ):
+                        problem = (
+                            f"energy tie broken badly: time {rec['total_time_s']} against "
+                            f"{ref.best.total_time_s} for the same energy"
+                        )
         if problem:
             bad.append((problem, q, ans, ref))
     return bad, beaten, n_extra[0]
