@@ -178,6 +178,44 @@ def reverse_lex_spfa(in_indptr, in_edges, edge_source, edge_target, w1, w2, dest
 
 
 @njit(cache=True)
+def reverse_lex_dijkstra(in_indptr, in_edges, edge_source, w1, w2, dest, n, tol, stop_at):
+    """Lexicographic cost to go ``(sum w1, sum w2)`` to ``dest`` for ``w1 >= 0`` (reduced
+    costs), ``w1`` within ``tol`` counted equal. Stops once ``stop_at`` is settled (-1: never).
+    Returns ``(d1, d2, next_edge)``."""
+    m = edge_source.shape[0]
+    d1 = np.full(n, np.inf)
+    d2 = np.full(n, np.inf)
+    next_edge = np.full(n, -1, dtype=np.int64)
+    done = np.zeros(n, dtype=np.bool_)
+    hk = np.empty(m + 1)
+    hv = np.empty(m + 1, dtype=np.int64)
+    size = 0
+    d1[dest] = 0.0
+    d2[dest] = 0.0
+    size = _heap_push(hk, hv, size, 0.0, dest)
+    while size > 0:
+        k, v, size = _heap_pop(hk, hv, size)
+        if done[v]:
+            continue
+        done[v] = True
+        if v == stop_at:
+            break
+        for j in range(in_indptr[v], in_indptr[v + 1]):
+            e = in_edges[j]
+            u = edge_source[e]
+            if done[u]:
+                continue
+            a = d1[v] + w1[e]
+            b = d2[v] + w2[e]
+            if a < d1[u] - tol or (a <= d1[u] + tol and b < d2[u] - 1e-9):
+                d1[u] = a
+                d2[u] = b
+                next_edge[u] = e
+                size = _heap_push(hk, hv, size, a, u)
+    return d1, d2, next_edge
+
+
+@njit(cache=True)
 def tree_requirements(next_edge, edge_target, e, dest, smin, cap, n):
     """Along the tree of ``next_edge`` towards ``dest``: per node the least SoC needed to
     follow the tree path without charging (``req``, inf if impossible), the most SoC at which
@@ -322,6 +360,7 @@ def warm_up() -> None:
     w = np.array([1.0])
     d, nxt, _ = reverse_dijkstra(in_indptr, in_edges, src, w, 1, 2)
     reverse_dijkstra_multi(in_indptr, in_edges, src, w, d, 2)
+    reverse_lex_dijkstra(in_indptr, in_edges, src, w, w, 1, 2, 1e-9, -1)
     reverse_lex_spfa(in_indptr, in_edges, src, dst, w, w, 1, 2, 1e-9)
     tree_requirements(nxt, dst, w, 1, 0.0, 10.0, 2)
     least_start_requirement(

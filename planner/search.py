@@ -134,6 +134,37 @@ def _charger_arrays(net: Network, chargers: list, capacity_wh: float):
     return cache[key]
 
 
+def _energy_potential(net: Network, e: np.ndarray):
+    """A ``beta`` [Wh/m] with ``e - beta*dz >= 0`` on every edge, or None.
+
+    ``beta*z`` is then a feasible potential for the energy costs: Dijkstra on the reduced
+    costs gives the exact (regeneration-aware) energy distances."""
+    key = ("energy_potential", id(e))
+    cache = net.cache()
+    hit = cache.get(key)
+    if hit is not None and hit[0] is e:
+        return hit[1]
+    dz = net.dz_m
+    flat = dz == 0
+    beta = None
+    if not np.any(e[flat] < 0):
+        up, down = dz > 0, dz < 0
+        hi = float(np.min(e[up] / dz[up])) if np.any(up) else np.inf
+        lo = float(np.max(e[down] / dz[down])) if np.any(down) else -np.inf
+        if lo <= hi:
+            beta = (
+                0.5 * (lo + hi)
+                if np.isfinite(lo) and np.isfinite(hi)
+                else (lo if np.isfinite(lo) else (hi if np.isfinite(hi) else 0.0))
+            )
+            beta = min(max(beta, lo), hi)
+            if np.any(e - beta * dz < -1e-9 * (np.abs(e) + 1.0)):
+                beta = None
+    if len(cache) < 10_000:
+        cache[key] = (e, beta)
+    return beta
+
+
 def _astar_scale(net: Network, tau: np.ndarray) -> float:
     """Largest ``c`` [s/m] with ``c * straight_line_m <= time_s`` on every edge: ``c`` times
     the straight-line distance is then a consistent lower bound on travel time."""
@@ -244,23 +275,51 @@ class _Search:
         net = self.net
         self.hT, self.nextT, _ = _reverse_time(net, self.tau, self.d)
         self.hE = None
+        self.partial = False
         self.neg_cycle = False
         return self.hT[self.o] < _INF
 
-    def prepare_energy(self):
+    def prepare_energy(self, stop_at=-1):
+        """Energy cost to go (valid with regeneration): Dijkstra on costs reduced by the
+        elevation potential ``beta * z`` when one makes every edge non-negative (Johnson),
+        else queue-based Bellman-Ford. ``stop_at`` settles only up to that node (the
+        no-charge fast path); the search then calls this again in full."""
         net = self.net
         n = net.n_nodes
-        d1, d2, nxt, ok = K.reverse_lex_spfa(
-            net.in_indptr,
-            net.in_edges,
-            net.edge_source,
-            net.edge_target,
-            self.e,
-            self.tau,
-            self.d,
-            n,
-            self.tolE,
-        )
+        beta = _energy_potential(net, self.e)
+        if beta is not None:
+            phi = beta * net.elevation_m
+            w1 = self.e - beta * net.dz_m
+            w1 = np.maximum(w1, 0.0)  # rounding only: w1 >= 0 by the choice of beta
+            d1, d2, nxt = K.reverse_lex_dijkstra(
+                net.in_indptr,
+                net.in_edges,
+                net.edge_source,
+                w1,
+                self.tau,
+                self.d,
+                n,
+                self.tolE,
+                stop_at,
+            )
+            # reduced cost to go d1 = dist + phi(v) - phi(d)  =>  dist = d1 - phi(v) + phi(d)
+            d1 = d1 - phi + phi[self.d]
+            # a valid lower bound regardless of rounding in the potential
+            d1 -= 1e-9 * (np.abs(phi) + abs(phi[self.d]) + 1.0)
+            ok = True
+        else:
+            d1, d2, nxt, ok = K.reverse_lex_spfa(
+                net.in_indptr,
+                net.in_edges,
+                net.edge_source,
+                net.edge_target,
+                self.e,
+                self.tau,
+                self.d,
+                n,
+                self.tolE,
+            )
+        self.partial = stop_at >= 0
         if ok:
             self.hE = d1
             self.hE_t = d2
@@ -852,11 +911,11 @@ def plan(query, network=None, *, observations=None, engine: str = "compiled") ->
         if s0 >= reqT[o]:
             found = (None, 0.0, "time")
     else:
-        S.prepare_energy()
+        S.prepare_energy(stop_at=o)
         if not S.neg_cycle and S.reqE[o] <= s0 <= S.topE[o]:
             found = (None, 0.0, "energy")
     if found is None:
-        if S.hE is None:
+        if S.hE is None or S.partial:
             S.prepare_energy()
         found = S.run()
         if found is None:
