@@ -8,6 +8,8 @@ import math
 import networkx as nx
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.optimize import brentq, minimize_scalar
 
 from planner.convex import (
@@ -410,3 +412,60 @@ def test_eco_speed_route_uses_the_semantics_edge_energy(seed):
     np.testing.assert_allclose(r.energy_wh, again, rtol=1e-9)
     assert r.time_s <= 1.1 * base_t * (1 + 1e-12)
     assert r.energy_saved_wh >= -1e-6  # the baseline speeds are feasible: no loss
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    e=st.lists(st.floats(-300, 400), min_size=1, max_size=6),
+    chargers=st.sets(st.integers(0, 5), max_size=3),
+    soc0=st.floats(0.1, 1.0),
+    soc_max=st.floats(0.6, 1.0),
+    objective=st.sampled_from(["time", "energy"]),
+)
+def test_charge_schedule_profile_obeys_the_exact_dynamics(e, chargers, soc0, soc_max, objective):
+    """Any answer's SoC profile is the exact replay, above the reserve, within the cap."""
+    K = len(e)
+    walk = [f"n{i}" for i in range(K + 1)]
+    power = {f"n{i}": 10e3 + 5e3 * i for i in chargers if i < K}
+    bat = dict(capacity_wh=600.0, soc_initial=soc0, soc_min=0.1, soc_max=soc_max)
+    r = charge_schedule(walk, e, np.full(K, 10.0), power, objective=objective, **bat)
+    C, cap, smin = 600.0, soc_max * 600.0, 60.0
+    if not r.feasible:
+        # infeasible only if even filling up at every charger fails
+        s, ok = soc0 * C, True
+        for i in range(K):
+            if walk[i] in power:
+                s = max(s, cap)
+            s = min(s - e[i], cap)
+            ok &= s >= smin - 1e-9
+        assert not ok
+        return
+    s = soc0 * C
+    for i in range(K + 1):
+        np.testing.assert_allclose(r.soc_arrival_wh[i], s, atol=1e-6)
+        assert s >= smin - 1e-6
+        if r.charge_wh[i] > 0:
+            assert walk[i] in power
+            s = s + r.charge_wh[i]
+            assert s <= max(cap, soc0 * C) + 1e-6
+        np.testing.assert_allclose(r.soc_departure_wh[i], s, atol=1e-6)
+        if i < K:
+            s = min(s - e[i], cap)
+    np.testing.assert_allclose(r.energy_wh, soc0 * C - s + r.charge_wh.sum(), atol=1e-6)
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(origin="Z"), "origin"),
+        (dict(destination="Z"), "destination"),
+        (dict(n_levels=0), "n_levels"),
+        (dict(objective="fast"), "objective"),
+    ],
+)
+def test_flow_lp_rejects_bad_input(kwargs, match):
+    nodes, edges = _line_network()
+    args = dict(origin="A", destination="C", n_levels=10, **BAT)
+    args.update(kwargs)
+    with pytest.raises(ValueError, match=match):
+        flow_lp(nodes, edges, {"A": 1e3}, **args)

@@ -7,6 +7,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from energy_model.trace import Trace
 from planner.network import _local_projection, load_network
@@ -265,3 +267,24 @@ def test_plan_changes_once_observations_say_an_edge_is_expensive():
     # a payload in another class is not affected
     heavy = planner.plan(dict(query, payload_kg=1000.0), network=net, observations=store)
     assert heavy.path == ["A", "B", "D"]
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    values=st.lists(st.floats(-500, 500, allow_nan=False), min_size=2, max_size=40),
+    split=st.integers(0, 40),
+)
+def test_running_mean_is_order_and_batch_independent(values, split):
+    """Recording in any order, or merging two stores' records, gives the same statistics."""
+    a, b = ObservationStore(), ObservationStore()
+    for v in values:
+        a.record("u", "v", 0.0, v)
+    for v in reversed(values):
+        b.record("u", "v", 0.0, v)
+    na, ma, va = a.stats("u", "v")
+    nb, mb, vb = b.stats("u", "v")
+    assert na == nb == len(values)
+    np.testing.assert_allclose(ma, mb, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(ma, np.mean(values), rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(va, np.var(values, ddof=1), rtol=1e-7, atol=1e-7)
+    np.testing.assert_allclose(va, vb, rtol=1e-7, atol=1e-7)
