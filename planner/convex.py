@@ -18,6 +18,7 @@ planner: along an edge ``s' = min(s - energy_wh, soc_max*C)``, at a charger any 
 from __future__ import annotations
 
 import math
+import threading
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import lru_cache
@@ -43,6 +44,8 @@ _INFEASIBLE = (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE)
 # Relative tolerance (of the capacity) under which an LP's tiny charge is treated as zero and
 # a reserve violation as round-off.
 _REL_TOL = 1e-7
+# Cached problems share their Parameters: one solve at a time (the service is threaded).
+_SOLVE_LOCK = threading.Lock()
 
 
 def _solve(problem: cp.Problem, what: str) -> str:
@@ -335,23 +338,24 @@ def charge_schedule(
     visits = tuple(i for i in range(K) if walk[i] in charger_power_w)
     if K == 0 or not visits:
         return result(zero, "infeasible", reason="reserve violated and no charger on the walk")
-    prob, tie, q, par = _walk_problem(K, visits, objective)
-    par["E"].value = e
-    par["s0"].value = s0
-    par["smin"].value = smin
-    par["cap"].value = cap
-    par["cap0"].value = max(cap - s0, 0.0)
-    par["w"].value = np.array([3600.0 / charger_power_w[walk[i]] for i in visits])
-    status = _solve(prob, "charge_schedule")
-    if status in _INFEASIBLE:
-        return result(zero, status, reason="no charging keeps the battery above its reserve")
-    lp_value = float(prob.value) if objective == "time" else s0 + float(prob.value)
-    if tie is not None:
-        par["ebound"].value = float(prob.value) + 1e-6 * max(1.0, abs(prob.value)) + tol
-        status = _solve(tie, "charge_schedule (time tie-break)")
+    with _SOLVE_LOCK:
+        prob, tie, q, par = _walk_problem(K, visits, objective)
+        par["E"].value = e
+        par["s0"].value = s0
+        par["smin"].value = smin
+        par["cap"].value = cap
+        par["cap0"].value = max(cap - s0, 0.0)
+        par["w"].value = np.array([3600.0 / charger_power_w[walk[i]] for i in visits])
+        status = _solve(prob, "charge_schedule")
         if status in _INFEASIBLE:
-            raise RuntimeError("charge_schedule: the time tie-break lost the energy optimum")
-    qv = np.maximum(np.asarray(q.value, dtype=float)[: len(visits)], 0.0)
+            return result(zero, status, reason="no charging keeps the battery above its reserve")
+        lp_value = float(prob.value) if objective == "time" else s0 + float(prob.value)
+        if tie is not None:
+            par["ebound"].value = float(prob.value) + 1e-6 * max(1.0, abs(prob.value)) + tol
+            status = _solve(tie, "charge_schedule (time tie-break)")
+            if status in _INFEASIBLE:
+                raise RuntimeError("charge_schedule: the time tie-break lost the energy optimum")
+        qv = np.maximum(np.asarray(q.value, dtype=float)[: len(visits)], 0.0)
     q_full = np.zeros(K + 1)
     for j, i in enumerate(visits):
         q_full[i] = qv[j] if qv[j] > tol else 0.0
@@ -811,17 +815,25 @@ def eco_speed(
             reason=f"deadline {deadline_s:.6g} s is shorter than the least drive time "
             f"{t_min:.6g} s at the upper speed bounds",
         )  # fmt: skip
-    prob, v, T = _eco_problem(
-        tuple(L), tuple(kt), tuple(vmin), tuple(vmax), Km, Kv, regen_efficiency, auxiliary_power_w
-    )
-    T.value = float(deadline_s)
-    status = _solve(prob, "eco_speed")
-    if status in _INFEASIBLE:
-        return EcoSpeedResult(
-            False, None, None, None, base_e, base_t, None, status,
-            reason="the solver found no speeds within the bounds that meet the deadline",
-        )  # fmt: skip
-    speeds = np.clip(np.asarray(v.value, dtype=float), vmin, vmax)
+    with _SOLVE_LOCK:
+        prob, v, T = _eco_problem(
+            tuple(L),
+            tuple(kt),
+            tuple(vmin),
+            tuple(vmax),
+            Km,
+            Kv,
+            regen_efficiency,
+            auxiliary_power_w,
+        )
+        T.value = float(deadline_s)
+        status = _solve(prob, "eco_speed")
+        if status in _INFEASIBLE:
+            return EcoSpeedResult(
+                False, None, None, None, base_e, base_t, None, status,
+                reason="the solver found no speeds within the bounds that meet the deadline",
+            )  # fmt: skip
+        speeds = np.clip(np.asarray(v.value, dtype=float), vmin, vmax)
     # The interior-point solution meets the deadline to solver tolerance (~1e-5 relative);
     # speed up the edges below their bound until it holds exactly.
     for _ in range(20):
