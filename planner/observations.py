@@ -136,7 +136,7 @@ class ObservationStore:
 
         Parameters
         ----------
-        network : planner.network.Network
+        network : planner.network.Network or anything ``load_network`` accepts
             Gives ``edge_keys``, the order of ``energy_wh``.
         energy_wh : array_like
             Model energies per edge in ``network.edge_keys`` order [Wh].
@@ -148,6 +148,10 @@ class ObservationStore:
         numpy.ndarray
             ``w m_obs + (1 - w) e_model`` per edge (the model's value where unobserved) [Wh].
         """
+        if not hasattr(network, "edge_keys"):
+            from .network import load_network
+
+            network = load_network(network)
         keys = list(network.edge_keys)
         e = np.array(energy_wh, dtype=float, copy=True)
         if e.shape != (len(keys),):
@@ -349,8 +353,8 @@ def observations_from_trace(
 
     Parameters
     ----------
-    network : planner.network.Network
-        Loaded network with geodetic node positions.
+    network : planner.network.Network or anything ``load_network`` accepts
+        Network with geodetic node positions.
     trace : energy_model.trace.Trace
         The recorded drive (time, lat, lon, optional elevation).
     vehicle : dict or planner.models.Vehicle
@@ -405,6 +409,9 @@ def observations_from_trace(
     if veh.get("cruise_speed_mps") is None:
         veh.pop("cruise_speed_mps", None)
 
+    from .network import load_network
+
+    network = load_network(network)
     px, py = _trace_local_xy(network, trace)
     edge, frac, L = _match(network, px, py, sigma, dmax, n_candidates=8)
     try:
