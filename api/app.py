@@ -21,6 +21,7 @@ route query against a stored network pays no parsing.
 
 from __future__ import annotations
 
+import contextlib
 import hmac
 import json
 import re
@@ -122,6 +123,19 @@ def _install_error_handlers(app: FastAPI) -> None:
 
     async def on_http(request: Request, exc: HTTPException):
         detail = exc.detail
+        if exc.status_code == 400:  # FastAPI/Starlette: a body that cannot be decoded at all
+            return JSONResponse(
+                {
+                    "detail": [
+                        {
+                            "loc": ["body"],
+                            "msg": f"the body cannot be decoded ({detail}): send UTF-8 JSON",
+                            "type": "json_invalid",
+                        }
+                    ]
+                },
+                status_code=422,
+            )
         if not isinstance(detail, list):
             detail = [{"loc": [], "msg": str(detail), "type": "http_error"}]
         return JSONResponse(
@@ -703,9 +717,10 @@ def create_app(
         recorded = []
         for i, t in enumerate(req.traces):
             try:
-                recorded.extend(
-                    observations_from_trace(network, _trace(t), vehicle, req.payload_kg)
-                )
+                with _numeric_failures(("body", "traces", i)):
+                    recorded.extend(
+                        observations_from_trace(network, _trace(t), vehicle, req.payload_kg)
+                    )
             except PlannerError as exc:
                 loc = ["body", "traces", i, *_field_loc(exc.field)]
                 raise RequestValidationError(
@@ -846,7 +861,8 @@ def create_app(
         def compute():
             vehicle = service.vehicle(req.vehicle, req.vehicle_id)
             model = _vehicle_model(vehicle, req.terrain, ("body",))
-            return _estimate(trace, model, req.method, req.Q, req.include_series)
+            with _numeric_failures(("body", "trace")):
+                return _estimate(trace, model, req.method, req.Q, req.include_series)
 
         return await run_in_threadpool(compute)
 
@@ -869,7 +885,8 @@ def create_app(
         speeds = [t.mean_speed_mps for t in req.trials]
         powers = [t.mean_power_w for t in req.trials]
         terrains = [t.terrain for t in req.trials]
-        fit = identify_parameters(speeds, powers, terrains)
+        with _numeric_failures(("body", "trials")):
+            fit = identify_parameters(speeds, powers, terrains)
         out = _calibration_out(fit, len(req.trials))
         if req.vehicle is not None:
             base = req.vehicle.model_dump()
@@ -885,6 +902,26 @@ def create_app(
 
     _patch_openapi(app)
     return app
+
+
+@contextlib.contextmanager
+def _numeric_failures(loc):
+    """Numerical breakdowns on degenerate input (singular fits, overflow) -> 422 at ``loc``."""
+    import numpy as np
+
+    try:
+        with np.errstate(all="ignore"):
+            yield
+    except (np.linalg.LinAlgError, FloatingPointError, ZeroDivisionError, OverflowError) as exc:
+        raise RequestValidationError(
+            [
+                {
+                    "loc": list(loc),
+                    "msg": f"the computation failed on this input ({type(exc).__name__}: {exc})",
+                    "type": "numeric_failure",
+                }
+            ]
+        ) from exc
 
 
 def _observation_kwargs(o) -> dict:

@@ -261,9 +261,13 @@ class ObservationsDocument(BaseModel):
 class CalibrationTrial(_Request):
     """One trial with electrical monitoring, reduced to its means."""
 
-    mean_speed_mps: float = Field(gt=0, allow_inf_nan=False, description="Mean speed [m/s]")
-    mean_power_w: float = Field(allow_inf_nan=False, description="Mean electrical power [W]")
-    terrain: str = Field(min_length=1, description="Terrain label")
+    mean_speed_mps: float = Field(
+        gt=0, le=1000, allow_inf_nan=False, description="Mean speed [m/s]"
+    )
+    mean_power_w: float = Field(
+        ge=-1e9, le=1e9, allow_inf_nan=False, description="Mean electrical power [W]"
+    )
+    terrain: str = Field(min_length=1, max_length=100, description="Terrain label")
 
 
 class VehicleBase(_Request):
@@ -285,7 +289,7 @@ class VehicleBase(_Request):
 class CalibrationRequest(_Request):
     """Trials -> Km, Kv and Kt per terrain (Eq. 3.2) by non-linear least squares."""
 
-    trials: list[CalibrationTrial] = Field(min_length=3)
+    trials: list[CalibrationTrial] = Field(min_length=3, max_length=10000)
     store_as: DocId | None = Field(None, description="Store the result as this vehicle id")
     vehicle: VehicleBase | None = Field(
         None, description="Mass, efficiencies etc. of the vehicle; required with store_as"

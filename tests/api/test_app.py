@@ -278,15 +278,15 @@ def test_writes_need_the_api_key(keyed):
 
 
 def test_oversized_body_is_413():
-    with TestClient(create_app(None, max_body_bytes=2000)) as c:
-        r = c.put("/v1/networks/n", json=small_network())  # about 2.5 kB
+    with TestClient(create_app(None, max_body_bytes=1000)) as c:
+        r = c.put("/v1/networks/n", json=small_network())  # about 1.5 kB
         assert r.status_code == 413
         assert errors_of(r)[0]["loc"] == ["body"] and "exceeds the limit" in errors_of(r)[0]["msg"]
 
         def chunks():  # no content-length: streamed, counted as it arrives
             data = json.dumps(small_network()).encode()
-            for i in range(0, len(data), 500):
-                yield data[i : i + 500]
+            for i in range(0, len(data), 300):
+                yield data[i : i + 300]
 
         r = c.put("/v1/networks/n", content=chunks(), headers={"content-type": "application/json"})
         assert r.status_code == 413

@@ -1,0 +1,132 @@
+"""A real uvicorn server (``evplan serve``) on loopback, spoken to over HTTP with httpx."""
+
+from __future__ import annotations
+
+import os
+import socket
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import httpx
+import pytest
+
+from tests.api.test_app import small_network, vehicle
+
+ROOT = Path(__file__).resolve().parents[2]
+KEY = "server-test-key"
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Server:
+    """``evplan serve`` in a subprocess; ``stop()`` ends it and waits."""
+
+    def __init__(self, db: Path, api_key: str | None = None):
+        self.port = _free_port()
+        self.url = f"http://127.0.0.1:{self.port}"
+        env = dict(os.environ)
+        env.pop("EVPLAN_DB", None)
+        if api_key is None:
+            env.pop("EVPLAN_API_KEY", None)
+        else:
+            env["EVPLAN_API_KEY"] = api_key  # from the environment, as documented
+        cmd = [sys.executable, "-m", "api.cli", "serve", "--host", "127.0.0.1"]
+        cmd += ["--port", str(self.port), "--db", str(db), "--log-level", "warning"]
+        self.proc = subprocess.Popen(
+            cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT
+        )
+        deadline = time.monotonic() + 60
+        while True:
+            if self.proc.poll() is not None:
+                out = self.proc.stdout.read().decode(errors="replace")
+                raise RuntimeError(f"server exited with {self.proc.returncode}:\n{out}")
+            try:
+                if httpx.get(self.url + "/healthz", timeout=1).status_code == 200:
+                    break
+            except httpx.TransportError:
+                pass
+            if time.monotonic() > deadline:
+                self.stop()
+                raise RuntimeError("server did not answer /healthz within 60 s")
+            time.sleep(0.1)
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(20)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(10)
+        self.proc.stdout.close()
+
+
+@pytest.fixture
+def db(tmp_path) -> Path:
+    return tmp_path / "evplan.sqlite"
+
+
+def test_serve_write_restart_read_back(db):
+    auth = {"X-API-Key": KEY}
+    server = Server(db, api_key=KEY)
+    try:
+        with httpx.Client(base_url=server.url, timeout=30) as c:
+            health = c.get("/healthz").json()
+            assert health["status"] == "ok" and health["database"] == "sqlite"
+            assert c.put("/v1/vehicles/ute", json=vehicle()).status_code == 401
+            assert c.put("/v1/vehicles/ute", json=vehicle(), headers=auth).status_code == 201
+            r = c.put("/v1/networks/farm", json=small_network(), headers=auth)
+            assert r.status_code == 201, r.text
+            query = {"network_id": "farm", "vehicle_id": "ute", "origin": "A", "destination": "F"}
+            first = c.post("/v1/routes", json=query)
+            assert first.status_code == 200, first.text
+            assert first.json()["feasible"] is True
+            assert first.json()["path"][0] == "A" and first.json()["path"][-1] == "F"
+            r = c.post("/v1/routes", json={**query, "origin": "nowhere"})
+            assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "origin"]
+    finally:
+        server.stop()
+    assert server.proc.returncode is not None
+
+    server = Server(db, api_key=KEY)  # same file, new process
+    try:
+        with httpx.Client(base_url=server.url, timeout=30) as c:
+            assert c.get("/v1/vehicles/ute").json()["vehicle"] == vehicle()
+            doc = c.get("/v1/networks/farm").json()
+            assert doc["version"] == 1 and len(doc["network"]["edges"]) == 14
+            again = c.post("/v1/routes", json=query)
+            assert again.json() == first.json()
+    finally:
+        server.stop()
+
+
+def test_concurrent_writes_over_http_lose_nothing(db):
+    server = Server(db)
+    try:
+        n_threads, per_thread = 8, 6
+
+        def work(i):
+            statuses = []
+            with httpx.Client(base_url=server.url, timeout=60) as c:
+                for j in range(per_thread):
+                    statuses.append(c.put(f"/v1/vehicles/own-{i}-{j}", json=vehicle()).status_code)
+                    statuses.append(c.put("/v1/vehicles/shared", json=vehicle()).status_code)
+            return statuses
+
+        with ThreadPoolExecutor(n_threads) as pool:
+            statuses = [s for part in pool.map(work, range(n_threads)) for s in part]
+        assert set(statuses) <= {200, 201} and statuses.count(201) == n_threads * per_thread + 1
+        with httpx.Client(base_url=server.url, timeout=30) as c:
+            shared = c.get("/v1/vehicles/shared").json()
+            assert shared["version"] == n_threads * per_thread  # every replacement counted
+            page = c.get("/v1/vehicles", params={"limit": 1000}).json()
+            assert page["total"] == n_threads * per_thread + 1
+    finally:
+        server.stop()
