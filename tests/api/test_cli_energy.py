@@ -118,3 +118,22 @@ def test_estimate_errors(vehicle_file, capsys, motives_dir, tmp_path):
     code, _, err = _run(capsys, ["estimate", str(trip), "--vehicle", str(vehicle_file),
                                  "--Q", "0"])  # fmt: skip
     assert code == 2 and "--Q" in err
+
+
+def test_calibrate_lab_json(capsys, motives_dir):
+    code, out, _ = _run(capsys, ["calibrate", "--motives", str(motives_dir), "--lab", "--json"])
+    assert code == 0
+    res = json.loads(out)
+    assert res["source"] == "lab" and res["n_units"] == 34
+    # The dynamometer's aerodynamic road-load coefficient C = 0.0235 N/(km/h)^2 at the wheel.
+    kv_wheel = res["parameters"]["Kv"] * res["parameters"]["drivetrain_efficiency"]
+    assert kv_wheel == pytest.approx(0.0235 * 3.6**2, rel=0.10)
+
+
+def test_validate_gsdc_json(capsys, gsdc_dir):
+    code, out, _ = _run(capsys, ["validate", "gsdc", "--data", str(gsdc_dir), "--json"])
+    assert code == 0
+    lines = out.strip().splitlines()
+    assert len(lines) == 1
+    res = json.loads(lines[0])
+    assert res["pairs"] >= 1 and res["results"]
