@@ -27,10 +27,17 @@ enough" is decided by the road ahead, not guessed. At a charger node the label b
 Labels are pruned by a dominance test that is valid for every continuation (a dominating label
 can follow the dominated one's continuation, charging to the same departure SoCs, at no more time
 and -- for the energy objective -- no more drawn energy, counting the cap losses its higher SoC
-may cost). Keys are lower bounds: reverse Dijkstra on time, reverse Bellman-Ford on energy
-(valid with regeneration, i.e. negative edges), and the charge any label still lacks at the
-fastest charger. The search stops when no open label can beat the best complete route; a label
-whose SoC already suffices for the best no-charge completion is completed at once.
+may cost). Keys are lower bounds: reverse Dijkstra on time (through some charger when a label
+lacks energy beyond its deferred slack), the exact regeneration-aware energy to go (Dijkstra on
+costs reduced by an elevation potential ``beta*z`` that makes every edge non-negative, or
+queue-based Bellman-Ford when none exists), and the charge a label still lacks, at the fastest
+charger's power. The search stops when no open label can beat the best complete route; a label
+whose SoC already suffices for the best no-charge completion is completed at once. Before any
+search, the fastest path (reverse A*) or the least-energy path is returned at once when the
+battery carries it without charging: it then meets the lower bound, so it is optimal.
+
+The compiled search (``planner._kernels_search``, numba) and the Python reference
+(``engine="python"``) implement the same algorithm and are tested equal.
 
 Exactness
 ---------
@@ -254,6 +261,9 @@ class _Search:
 
     def __init__(self, net, e, tau, chargers, battery, o, d, objective, engine="compiled"):
         self.engine = engine
+        self.hE = None
+        self.partial = False
+        self.neg_cycle = False
         self.net, self.e, self.tau, self.ch = net, e, tau, chargers
         self.o, self.d = o, d
         self.energy_obj = objective == "energy"
@@ -265,18 +275,15 @@ class _Search:
         self.eps = 1e-9 * C
         self.tolE = 1e-9 * C
         pmax = 0.0
-        for cc in chargers:
-            if cc is not None:
-                pmax = max(pmax, cc.p_max)
+        for node in net.chargers:
+            pmax = max(pmax, chargers[net.node_index[node]].p_max)
         self.rate_min = 3600.0 / pmax if pmax > 0 else _INF  # [s/Wh]
 
     # -------------------------------------------------------------- bounds
     def prepare(self):
+        """Reverse Dijkstra on time; False if the origin cannot reach the destination."""
         net = self.net
         self.hT, self.nextT, _ = _reverse_time(net, self.tau, self.d)
-        self.hE = None
-        self.partial = False
-        self.neg_cycle = False
         return self.hT[self.o] < _INF
 
     def prepare_energy(self, stop_at=-1):
@@ -897,23 +904,17 @@ def plan(query, network=None, *, observations=None, engine: str = "compiled") ->
             if sim["feasible"]:
                 return _answer_from_sim(net, sim, battery, sim["nodes"], "time-optimal (exact)")
     S = _Search(net, e, tau, chargers, battery, o, d, q.objective, engine)
-    if not S.prepare():
+    found = None
+    if q.objective == "energy":
+        S.prepare_energy(stop_at=o)
+        if not S.neg_cycle and S.reqE[o] <= s0 <= S.topE[o]:
+            found = (None, 0.0, "energy")
+    if found is None and not S.prepare():
         return Answer(
             feasible=False,
             reason=f"unreachable: no path from {q.origin!r} to {q.destination!r}",
             unreachable=True,
         )
-    found = None
-    if q.objective == "time":
-        reqT, _, _ = K.tree_requirements(
-            S.nextT, net.edge_target, e, d, smin, battery.soc_max * C, net.n_nodes
-        )
-        if s0 >= reqT[o]:
-            found = (None, 0.0, "time")
-    else:
-        S.prepare_energy(stop_at=o)
-        if not S.neg_cycle and S.reqE[o] <= s0 <= S.topE[o]:
-            found = (None, 0.0, "energy")
     if found is None:
         if S.hE is None or S.partial:
             S.prepare_energy()
