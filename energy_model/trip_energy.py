@@ -53,6 +53,7 @@ __all__ = [
     "GnssKinematics",
     "TripEstimate",
     "METHODS",
+    "MOTIVES_SETTINGS",
     "gnss_kinematics",
     "can_kinematics",
     "estimate_trip_energy",
@@ -62,6 +63,17 @@ __all__ = [
 ]
 
 METHODS = ("proposed", "two_point", "unbiased", "can_speed")
+
+# The settings the 5-fold cross-validation on the MOTIVES road trips chose inside its training
+# folds (4 of 5 folds, seed 0; see energy_model.validation): automatic velocity queue,
+# acceleration queue banded by speed, no glitch filter, the data set's 0.13 s position lag.
+# For 1 Hz binned car logs like MOTIVES; the defaults of estimate_trip_energy stay generic.
+MOTIVES_SETTINGS = {
+    "Q": None,
+    "acceleration_Q": ((8.0, 4), (18.0, 7), (float("inf"), 10)),
+    "repair_glitches": False,
+    "gnss_lag_s": 0.13,
+}
 
 
 @dataclass(frozen=True)

@@ -12,9 +12,12 @@ Protocol
 * **Design settings** of the GNSS methods (velocity queue ``Q``, acceleration queue ``Qa``
   and the timing-glitch filter) are chosen per fold **inside the training folds**: each
   candidate is scored on the training trips with that fold's vehicle, and the best mean
-  accuracy wins. Candidates and choices
-  are reported. Nothing is chosen on the scored trips. The GNSS lag (0.13 s) is the data
-  set's documented figure and the grade window (100 m) is fixed a priori; neither is tuned.
+  accuracy wins. Candidates and choices are reported; nothing is chosen on the scored trips.
+  The candidate *list* itself (in particular the speed-banded acceleration queues) was drawn
+  up during development from trip-energy errors on half of the trips with a vehicle fitted
+  on the other half: a weaker separation than the per-fold choice, stated as such. The GNSS
+  lag (0.13 s) is the data set's documented figure and the grade window (100 m) is fixed a
+  priori; neither is tuned.
 * **Methods**:
 
   - ``gnss_proposed``: optimal weights (Eq. 3.37) on the along-track distance from positions;

@@ -46,6 +46,12 @@ def add_arguments(parser) -> None:
     parser.add_argument(
         "--gnss-lag-s", type=float, default=0.0, help="position latency to remove [s] (default 0)"
     )
+    parser.add_argument(
+        "--motives-settings",
+        action="store_true",
+        help="use the queue settings cross-validated on the MOTIVES trips (1 Hz car logs): "
+        "automatic Q, speed-banded acceleration queue, no glitch filter, 0.13 s lag",
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
 
@@ -84,7 +90,7 @@ def run(args) -> int:
     import math
 
     from energy_model.readers import read_trace
-    from energy_model.trip_energy import estimate_trip_energy
+    from energy_model.trip_energy import MOTIVES_SETTINGS, estimate_trip_energy
 
     if args.Q is not None and args.Q < 1:
         raise ValueError(f"--Q must be a positive integer, got {args.Q}")
@@ -93,9 +99,16 @@ def run(args) -> int:
         raise ValueError(f"TRACE: file not found: {args.trace}")
     vehicle = load_vehicle(args.vehicle, args.terrain)
     trace = read_trace(path, format=args.format)
-    est = estimate_trip_energy(
-        trace, vehicle, method=args.method, Q=args.Q, gnss_lag_s=args.gnss_lag_s
-    )
+    options = {"Q": args.Q, "gnss_lag_s": args.gnss_lag_s}
+    if args.motives_settings:
+        options = dict(MOTIVES_SETTINGS)
+        if args.Q is not None:
+            options["Q"] = args.Q
+    if args.method in ("two_point", "can_speed"):
+        options.pop("acceleration_Q", None)
+        if args.method == "two_point":
+            options.pop("Q", None)
+    est = estimate_trip_energy(trace, vehicle, method=args.method, **options)
     noise = est.noise_sigma_m if math.isfinite(est.noise_sigma_m) else None
     out = {
         "trace": str(path),

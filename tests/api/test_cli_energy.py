@@ -99,6 +99,14 @@ def test_estimate_trip(vehicle_file, capsys, motives_dir):
     assert res["average_power_w"] == pytest.approx(res["energy_wh"] * 3600 / res["duration_s"])
     code, out, _ = _run(capsys, ["estimate", str(trip), "--vehicle", str(vehicle_file)])
     assert code == 0 and "energy" in out and "Wh" in out
+    for method in ("proposed", "unbiased", "two_point", "can_speed"):
+        argv = ["estimate", str(trip), "--vehicle", str(vehicle_file), "--json"]
+        code, out, _ = _run(capsys, [*argv, "--motives-settings", "--method", method])
+        assert code == 0
+        res = json.loads(out)
+        assert res["method"] == method
+        if method != "two_point":
+            assert abs(res["energy_wh"] - measured) / measured < 0.10, method
 
 
 def test_estimate_errors(vehicle_file, capsys, motives_dir, tmp_path):
