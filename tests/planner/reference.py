@@ -546,12 +546,14 @@ def random_query(
     charger_counts=(0, 1, 1, 1, 2, 2),
     usable_range=(0.9, 2.5),
     p_curved=0.4,
+    curve_any=False,
 ) -> dict:
     """A random small query: up to 8 nodes, hills, regeneration, chargers, tight batteries.
 
     ``charger_counts`` is drawn from for the number of chargers, ``usable_range`` scales the
     usable battery window to the least route energy, ``p_curved`` is the chance that a
-    one-charger network's charger has a power curve.
+    one-charger network's charger has a power curve (with ``curve_any``, the chance that
+    every charger of the network has one).
     """
     n = int(rng.integers(2, 9))
     xy = rng.uniform(0, 2500.0, size=(n, 2))
@@ -585,7 +587,7 @@ def random_query(
             edges.append(edge)
     n_ch = int(rng.choice(list(charger_counts))) if n > 1 else 0
     ch_nodes = rng.choice(n, size=min(n_ch, n), replace=False)
-    curved = n_ch == 1 and rng.random() < p_curved
+    curved = (n_ch == 1 or curve_any) and rng.random() < p_curved
     chargers = []
     for c in ch_nodes:
         p = float(rng.uniform(5e3, 60e3))

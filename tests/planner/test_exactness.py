@@ -214,13 +214,17 @@ def _min_power(chargers):
     return min(ps) if ps else None
 
 
-def test_flow_lp_agrees_with_brute_force(cases):
+@pytest.fixture(scope="module")
+def flows(cases):
+    return [_flow(q, net, bat, q["objective"]) for q, net, bat, _ in cases]
+
+
+def test_flow_lp_agrees_with_brute_force(cases, flows):
     """Conservative (never below the exact optimum), and within the stated gap with slack."""
     n_bounded = 0
     problems = []
-    for q, net, bat, ref in cases:
+    for (q, net, bat, ref), fl in zip(cases, flows, strict=True):
         obj = q["objective"]
-        fl = _flow(q, net, bat, obj)
         if not ref.feasible:
             if fl.feasible:
                 problems.append(("flow feasible where brute force is not", q, fl))
@@ -249,6 +253,35 @@ def test_flow_lp_agrees_with_brute_force(cases):
                 problems.append((f"no-charge time {fl.cost} != {opt}", q, fl))
     assert not problems, "\n".join(f"{p}: {json.dumps(q)}" for p, q, _ in problems[:5])
     assert n_bounded >= 60, n_bounded
+
+
+def test_planner_never_worse_than_the_flow_lp(cases, flows):
+    """The flow LP's route is truly feasible (conservative rounding): an exact planner finds a
+    route whenever the flow LP does, at no greater cost; and the flow LP is within its stated
+    gap of the planner when the planner's route has slack."""
+    import planner
+
+    problems = []
+    for (q, net, bat, _ref), fl in zip(cases, flows, strict=True):
+        obj = q["objective"]
+        ans = planner.plan(q).model_dump()
+        if fl.feasible and not ans["feasible"]:
+            problems.append(("planner infeasible where the flow LP finds a route", q))
+            continue
+        if not ans["feasible"]:
+            continue
+        mine = _cost(obj, ans)
+        tol = 1e-6 * max(1.0, abs(mine)) + 1e-6 * bat.capacity_wh
+        if fl.feasible and mine > fl.cost + tol:
+            problems.append((f"planner {mine} above the flow LP's {fl.cost}", q))
+        if fl.feasible:
+            rec = recompute_answer(ans, net, bat, q["origin"], q["destination"])
+            K, S = len(ans["path"]) - 1, len(ans["charging_stops"])
+            if (rec["min_soc"] - bat.soc_min) * bat.capacity_wh >= K * fl.level_step_wh:
+                gap = fl.gap_bound(K, S, _min_power(net.chargers), obj)
+                if fl.cost > mine + gap + tol:
+                    problems.append((f"flow {fl.cost} above planner {mine} + gap {gap}", q))
+    assert not problems, "\n".join(f"{p}: {json.dumps(q)}" for p, q in problems[:5])
 
 
 def test_flow_lp_converges_with_finer_grid(cases):
