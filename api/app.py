@@ -478,7 +478,7 @@ def _estimate(trace, vehicle_model, method: str, Q: int | None, include_series: 
     out = {
         "energy_wh": _finite(est.energy_wh),
         "average_power_w": _finite(est.average_power_w),
-        "duration_s": _finite(t[-1] - t[0]) if len(t) else None,
+        "duration_s": _finite(getattr(est, "duration_s", t[-1] - t[0] if len(t) else None)),
         "distance_m": _finite(est.distance_m),
         "Q": int(est.Q),
         "noise_sigma_m": _finite(est.noise_sigma_m),
@@ -1007,19 +1007,7 @@ async def _estimate_from_form(request: Request, service: _Service):
         for ext in (".gz", ""):
             name = name[: -len(ext)] if ext and name.endswith(ext) else name
         fmt = next((f for f in _FORMATS if name.endswith("." + f)), None)
-        if name.endswith((".txt", ".nmea", ".log")) and fmt is None:
-            fmt = "nmea"
-        if fmt is None:
-            raise RequestValidationError(
-                [
-                    {
-                        "loc": ["body", "format"],
-                        "msg": "give format (csv, gpx or nmea): the file "
-                        "name has no known extension",
-                        "type": "missing",
-                    }
-                ]
-            )
+        # None: read_trace tells the format from the content
     elif fmt not in _FORMATS:
         raise RequestValidationError(
             [
@@ -1053,7 +1041,7 @@ async def _estimate_from_form(request: Request, service: _Service):
                 [
                     {
                         "loc": ["body", "file"],
-                        "msg": f"cannot read the {fmt} trace: {msg}",
+                        "msg": f"cannot read the trace ({fmt or 'format from content'}): {msg}",
                         "type": "value_error",
                     }
                 ]

@@ -392,9 +392,291 @@ def test_bad_estimates(client):
     assert r.status_code == 422 and "exactly one of vehicle and vehicle_id" in r.text
     r = client.post("/v1/estimates", content=b"x", headers={"content-type": "text/plain"})
     assert r.status_code == 415 and locs(r) == [["header", "content-type"]]
-    r = client.post("/v1/estimates", files={"file": ("trace.bin", b"abc")})
+    r = client.post(
+        "/v1/estimates", files={"file": ("trace.bin", b"abc")}, data={"vehicle_id": "v"}
+    )
+    assert r.status_code == 422 and locs(r) == [["body", "file"]]
+    assert "cannot read the trace" in errors_of(r)[0]["msg"]
+    r = client.post("/v1/estimates", files={"file": ("t.csv", b"1")}, data={"format": "kml"})
     assert r.status_code == 422 and locs(r) == [["body", "format"]]
     r = client.post("/v1/estimates", data={"vehicle": "{"}, files={"file": ("t.csv", b"a")})
     assert r.status_code == 422 and locs(r) == [["body", "vehicle"]]
     r = client.post("/v1/estimates", data={"vehicle_id": "x"}, files={"other": ("a.csv", b"1")})
     assert r.status_code == 422 and locs(r) == [["body", "file"]]
+
+
+# --------------------------------------------------------------------------------------------
+# routes
+# --------------------------------------------------------------------------------------------
+def _route(**extra) -> dict:
+    return {"origin": "A", "destination": "F", **extra}
+
+
+@pytest.mark.parametrize("objective", ["time", "energy"])
+def test_route_inline_equals_stored_equals_library(client, objective):
+    import planner
+
+    net, veh = small_network(), vehicle()
+    inline = client.post("/v1/routes", json=_route(network=net, vehicle=veh, objective=objective))
+    assert inline.status_code == 200, inline.text
+    assert client.put("/v1/networks/farm", json=net).status_code == 201
+    assert client.put("/v1/vehicles/ute", json=veh).status_code == 201
+    stored = client.post(
+        "/v1/routes", json=_route(network_id="farm", vehicle_id="ute", objective=objective)
+    )
+    assert stored.status_code == 200
+    direct = planner.plan(
+        {"vehicle": veh, "origin": "A", "destination": "F", "objective": objective},
+        planner.load_network(net),
+    )
+    assert inline.json() == stored.json() == json.loads(direct.model_dump_json())
+    ans = stored.json()
+    assert ans["feasible"] and ans["path"][0] == "A" and ans["path"][-1] == "F"
+
+
+def test_route_battery_from_query_overrides_the_vehicles(client):
+    client.put("/v1/networks/farm", json=small_network())
+    client.put("/v1/vehicles/ute", json=vehicle())
+    tight = {"capacity_wh": 500.0, "soc_initial": 0.3, "soc_min": 0.1, "soc_max": 1.0}
+    own = client.post("/v1/routes", json=_route(network_id="farm", vehicle_id="ute")).json()
+    r = client.post(
+        "/v1/routes",
+        json=_route(network_id="farm", vehicle_id="ute", battery=tight, objective="energy"),
+    )
+    ans = r.json()
+    assert own["charging_stops"] == []
+    assert ans["feasible"] and [s["node"] for s in ans["charging_stops"]] == ["B"]
+    assert ans["soc_final"] * 500.0 >= 0.1 * 500.0 - 1e-6
+    hopeless = {**tight, "soc_initial": 0.11, "soc_max": 0.12}
+    r = client.post(
+        "/v1/routes", json=_route(network_id="farm", vehicle_id="ute", battery=hopeless)
+    )
+    assert r.status_code == 200 and r.json()["feasible"] is False and r.json()["reason"]
+
+
+def test_route_errors(client):
+    net, veh = small_network(), vehicle()
+    client.put("/v1/networks/farm", json=net)
+    r = client.post("/v1/routes", json=_route(network_id="farm", vehicle=veh, origin="Q"))
+    assert r.status_code == 422
+    assert errors_of(r) == [
+        {"loc": ["body", "origin"], "msg": "unknown node 'Q' in origin", "type": "UnknownNode"}
+    ]
+    r = client.post("/v1/routes", json=_route(network_id="farm", vehicle=veh, destination="Z"))
+    assert r.status_code == 422 and locs(r) == [["body", "destination"]]
+    no_ramp = dict(veh, Kt={k: v for k, v in veh["Kt"].items() if k != "ramp"})
+    r = client.post("/v1/routes", json=_route(network_id="farm", vehicle=no_ramp))
+    assert r.status_code == 422 and "'ramp' has no Kt" in errors_of(r)[0]["msg"]
+    no_battery = {k: v for k, v in veh.items() if k != "battery"}
+    r = client.post("/v1/routes", json=_route(network_id="farm", vehicle=no_battery))
+    assert r.status_code == 422 and locs(r) == [["body", "battery"]]
+    r = client.post("/v1/routes", json=_route(network_id="nope", vehicle=veh))
+    assert r.status_code == 404 and locs(r) == [["body", "network_id"]]
+    r = client.post("/v1/routes", json=_route(network_id="farm", vehicle_id="nope"))
+    assert r.status_code == 404 and locs(r) == [["body", "vehicle_id"]]
+    r = client.post("/v1/routes", json=_route(network=net, network_id="farm", vehicle=veh))
+    assert r.status_code == 422 and "exactly one of network and network_id" in r.text
+    r = client.post("/v1/routes", json=_route(network_id="farm", vehicle=veh, objective="fast"))
+    assert r.status_code == 422 and locs(r) == [["body", "objective"]]
+    r = client.post("/v1/routes", json=_route(network_id="farm", vehicle=veh, payload_kg=-1))
+    assert r.status_code == 422 and locs(r) == [["body", "payload_kg"]]
+
+
+def test_replaced_network_is_used_at_once(client):
+    net, veh = small_network(), vehicle()
+    client.put("/v1/networks/farm", json=net)
+    query = _route(network_id="farm", vehicle=veh)
+    before = client.post("/v1/routes", json=query).json()
+    assert before["path"] == ["A", "D", "E", "F"]
+    slow = dict(
+        net, edges=[dict(e, speed_mps=1.0) if e["source"] == "D" else e for e in net["edges"]]
+    )
+    assert client.put("/v1/networks/farm", json=slow).status_code == 200
+    after = client.post("/v1/routes", json=query).json()
+    assert after["path"] != before["path"]
+    client.delete("/v1/networks/farm")
+    assert client.post("/v1/routes", json=query).status_code == 404
+
+
+# --------------------------------------------------------------------------------------------
+# estimates (success)
+# --------------------------------------------------------------------------------------------
+def _noise_free_run(n=300, speed_mps=5.0, dt=1.0):
+    t = np.arange(n) * dt
+    lat = -23.0 + np.degrees(speed_mps * t / 6371000.0)
+    return {"time_s": t.tolist(), "lat_deg": lat.tolist(), "lon_deg": [120.0] * n}
+
+
+def test_estimate_constant_speed_matches_closed_form(client):
+    """Noise-free straight run: power is Eq. 3.2 at the geodesic speed plus the auxiliary load."""
+    from pyproj import Geod
+
+    tr = _noise_free_run()
+    veh = one_terrain()
+    r = client.post("/v1/estimates", json={"trace": tr, "vehicle": veh})
+    assert r.status_code == 200, r.text
+    out = r.json()
+    dist = Geod(ellps="WGS84").inv(120.0, tr["lat_deg"][0], 120.0, tr["lat_deg"][-1])[2]
+    v = dist / (tr["time_s"][-1] - tr["time_s"][0])
+    f = veh["Kv"] * v * v + veh["Kt"]["haul_road"]
+    p = veh["Km"] * f * f + f * v + veh["auxiliary_power_w"]
+    np.testing.assert_allclose(out["distance_m"], dist, rtol=1e-6)
+    series = out["series"]
+    np.testing.assert_allclose(np.median(series["power_w"]), p, rtol=1e-5)
+    # the average includes the end sample, where the queue sees the stop
+    np.testing.assert_allclose(out["average_power_w"], p, rtol=5e-3)
+    np.testing.assert_allclose(
+        out["energy_wh"], out["average_power_w"] * out["duration_s"] / 3600, rtol=1e-9
+    )
+    assert out["points"] == 300 and out["Q"] >= 1 and out["noise_sigma_m"] >= 0
+    assert len(series["time_s"]) == len(series["power_w"]) == len(series["speed_mps"])
+    np.testing.assert_allclose(np.median(series["speed_mps"]), v, rtol=1e-6)
+
+
+def test_estimate_json_equals_uploads_and_library(client):
+    from energy_model.extended import VehicleModel
+    from energy_model.trace import Trace
+    from energy_model.trip_energy import estimate_trip_energy
+
+    tr = straight_trace(n=240, dt=1.0)
+    veh = one_terrain()
+    client.put("/v1/vehicles/ute", json=veh)
+    js = client.post(
+        "/v1/estimates", json={"trace": tr, "vehicle_id": "ute", "include_series": False}
+    )
+    assert js.status_code == 200, js.text
+    model = VehicleModel.from_dict(
+        {k: v for k, v in veh.items() if k not in ("name", "battery")}, terrain="haul_road"
+    )
+    lib = estimate_trip_energy(Trace(tr["time_s"], tr["lat_deg"], tr["lon_deg"]), model)
+    np.testing.assert_allclose(js.json()["energy_wh"], lib.energy_wh, rtol=1e-12)
+    assert js.json()["Q"] == lib.Q
+
+    rows = "\n".join(
+        f"{t!r},{a!r},{b!r}"
+        for t, a, b in zip(tr["time_s"], tr["lat_deg"], tr["lon_deg"], strict=True)
+    )
+    csv = ("time_s,lat_deg,lon_deg\n" + rows + "\n").encode()
+    up = client.post(
+        "/v1/estimates",
+        files={"file": ("drive.csv", csv, "text/csv")},
+        data={"vehicle_id": "ute", "include_series": "false"},
+    )
+    assert up.status_code == 200, up.text
+    np.testing.assert_allclose(up.json()["energy_wh"], js.json()["energy_wh"], rtol=1e-9)
+    assert up.json()["series"] is None
+
+    import datetime as dt
+
+    t0 = dt.datetime(2024, 5, 1, 8, 0, 0, tzinfo=dt.timezone.utc)
+    pts = "".join(
+        f'<trkpt lat="{a!r}" lon="{b!r}"><time>'
+        f"{(t0 + dt.timedelta(seconds=t)).strftime('%Y-%m-%dT%H:%M:%SZ')}</time></trkpt>"
+        for t, a, b in zip(tr["time_s"], tr["lat_deg"], tr["lon_deg"], strict=True)
+    )
+    gpx = (
+        '<?xml version="1.0"?><gpx version="1.1" creator="test" '
+        'xmlns="http://www.topografix.com/GPX/1/1"><trk><trkseg>' + pts + "</trkseg></trk></gpx>"
+    ).encode()
+    up = client.post(
+        "/v1/estimates",
+        files={"file": ("drive.gpx", gpx)},
+        data={"vehicle": json.dumps(veh), "terrain": "haul_road", "Q": str(lib.Q)},
+    )
+    assert up.status_code == 200, up.text
+    np.testing.assert_allclose(up.json()["energy_wh"], js.json()["energy_wh"], rtol=1e-6)
+
+
+# --------------------------------------------------------------------------------------------
+# observations
+# --------------------------------------------------------------------------------------------
+R_EARTH = 6371000.0
+
+
+def line_network() -> dict:
+    """Three geodetic nodes 500 m apart due north, both directions, and a charger."""
+    nodes = [
+        {"id": k, "lat_deg": -23.0 + np.degrees(i * 500.0 / R_EARTH), "lon_deg": 120.0}
+        for i, k in enumerate("ABC")
+    ]
+    edges = []
+    for a, b in (("A", "B"), ("B", "C")):
+        for src, dst in ((a, b), (b, a)):
+            edges.append({"source": src, "target": dst, "terrain": "haul_road", "speed_mps": 5.0})
+    return {"nodes": nodes, "edges": edges, "chargers": []}
+
+
+def line_drive(seed=0) -> dict:
+    """A drive A -> C at 5 m/s, 1 Hz, 1 m noise, starting and ending beyond the end nodes."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(0.0, 205.0)
+    north = -10.0 + 5.0 * t + rng.normal(0, 1.0, t.size)
+    east = rng.normal(0, 1.0, t.size)
+    return {
+        "time_s": t.tolist(),
+        "lat_deg": (-23.0 + np.degrees(north / R_EARTH)).tolist(),
+        "lon_deg": (120.0 + np.degrees(east / (R_EARTH * np.cos(np.radians(23.0))))).tolist(),
+    }
+
+
+def test_observations_update_the_next_route(client):
+    import planner
+    from energy_model.trace import Trace
+    from planner.observations import ObservationStore, observations_from_trace
+
+    net, veh = line_network(), one_terrain()
+    client.put("/v1/networks/line", json=net)
+    client.put("/v1/vehicles/ute", json=veh)
+    query = {"network_id": "line", "vehicle_id": "ute", "origin": "A", "destination": "C"}
+    before = client.post("/v1/routes", json=query).json()
+    empty = client.get("/v1/networks/line/observations").json()
+    assert empty["version"] == 0 and empty["records"] == []
+
+    drives = [line_drive(seed) for seed in range(3)]
+    r = client.post("/v1/networks/line/observations", json={"traces": drives, "vehicle_id": "ute"})
+    assert r.status_code == 200, r.text
+    out = r.json()
+    assert out["traversals"] == 6 and out["edges_updated"] == 2 and out["version"] == 1
+    records = client.get("/v1/networks/line/observations").json()["records"]
+    assert {(x["source"], x["target"]) for x in records} == {("A", "B"), ("B", "C")}
+    assert sum(x["count"] for x in records) == 6
+
+    after = client.post("/v1/routes", json=query).json()
+    assert after["path"] == before["path"] == ["A", "B", "C"]
+    assert after["energy_wh"] != before["energy_wh"]
+    # the same observations through the library give the same answer
+    loaded = planner.load_network(net)
+    obs = ObservationStore()
+    for d in drives:
+        obs.record_many(
+            observations_from_trace(loaded, Trace(d["time_s"], d["lat_deg"], d["lon_deg"]), veh)
+        )
+    lib = planner.plan(
+        {"vehicle": veh, "origin": "A", "destination": "C"}, loaded, observations=obs
+    )
+    np.testing.assert_allclose(after["energy_wh"], lib.energy_wh, rtol=1e-9)
+    np.testing.assert_allclose(
+        out["energy_wh"], sum(x["mean_energy_wh"] * x["count"] for x in records)
+    )
+
+    # deleting the network deletes its observations
+    client.delete("/v1/networks/line")
+    client.put("/v1/networks/line", json=net)
+    assert client.get("/v1/networks/line/observations").json()["records"] == []
+
+
+def test_observation_errors(client):
+    client.put("/v1/networks/line", json=line_network())
+    veh = one_terrain()
+    r = client.post(
+        "/v1/networks/none/observations", json={"traces": [line_drive()], "vehicle": veh}
+    )
+    assert r.status_code == 404 and locs(r) == [["path", "network_id"]]
+    r = client.post("/v1/networks/line/observations", json={"traces": [], "vehicle": veh})
+    assert r.status_code == 422 and locs(r) == [["body", "traces"]]
+    short = {k: v[:3] for k, v in line_drive().items()}
+    r = client.post(
+        "/v1/networks/line/observations", json={"traces": [line_drive(), short], "vehicle": veh}
+    )
+    assert r.status_code == 422 and locs(r)[0][:3] == ["body", "traces", 1]
+    assert client.get("/v1/networks/line/observations").json()["version"] == 0  # all or nothing

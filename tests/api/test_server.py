@@ -13,7 +13,7 @@ from pathlib import Path
 import httpx
 import pytest
 
-from tests.api.test_app import small_network, vehicle
+from tests.api.test_app import line_drive, line_network, one_terrain, small_network, vehicle
 
 ROOT = Path(__file__).resolve().parents[2]
 KEY = "server-test-key"
@@ -128,5 +128,23 @@ def test_concurrent_writes_over_http_lose_nothing(db):
             assert shared["version"] == n_threads * per_thread  # every replacement counted
             page = c.get("/v1/vehicles", params={"limit": 1000}).json()
             assert page["total"] == n_threads * per_thread + 1
+
+            # parallel observation uploads on one network: every traversal is counted
+            assert c.put("/v1/networks/line", json=line_network()).status_code == 201
+            assert c.put("/v1/vehicles/ute", json=one_terrain()).status_code == 201
+
+        def observe(seed):
+            with httpx.Client(base_url=server.url, timeout=60) as c:
+                body = {"traces": [line_drive(seed)], "vehicle_id": "ute"}
+                r = c.post("/v1/networks/line/observations", json=body)
+                assert r.status_code == 200, r.text
+                return r.json()["traversals"]
+
+        with ThreadPoolExecutor(6) as pool:
+            counted = sum(pool.map(observe, range(6)))
+        with httpx.Client(base_url=server.url, timeout=30) as c:
+            doc = c.get("/v1/networks/line/observations").json()
+            assert counted == 12
+            assert doc["version"] == 6 and sum(x["count"] for x in doc["records"]) == counted
     finally:
         server.stop()
