@@ -65,7 +65,15 @@ def _power(cid, s, ch_const, ch_pw, ch_ptr, ch_s, ch_p):
         return ch_pw[cid]
     a = ch_ptr[cid]
     b = ch_ptr[cid + 1]
-    return np.interp(s, ch_s[a:b], ch_p[a:b])
+    if s <= ch_s[a]:
+        return ch_p[a]
+    if s >= ch_s[b - 1]:
+        return ch_p[b - 1]
+    k = a
+    while ch_s[k + 1] <= s:
+        k += 1
+    f = (s - ch_s[k]) / (ch_s[k + 1] - ch_s[k])
+    return ch_p[k] + f * (ch_p[k + 1] - ch_p[k])
 
 
 @njit(cache=True)
