@@ -14,8 +14,9 @@ Method
    ``dt = 1 s`` apart (the Pixel 4 logs have two 2 s gaps per drive). Every estimator runs on
    each segment separately, so no queue or filter window straddles a gap.
 3. **Estimators**, each giving a horizontal velocity vector, then the ground speed
-   ``|v| = sqrt(ve^2 + vn^2)`` (:func:`energy_model.gnss.ground_speed` without a noise
-   correction; the same for every method):
+   ``|v| = sqrt(ve^2 + vn^2)`` (:func:`energy_model.gnss.ground_speed`; by default without
+   a noise correction, with ``speed_noise_correction=True`` the norm's upward bias is removed
+   with ``sigma_v`` the predicted velocity std of each queue; the same for every method):
 
    * ``proposed_q<Q>``: :func:`energy_model.velocity.velocity_series` per axis with queue Q;
    * ``two_point``: :func:`energy_model.velocity.two_point_velocity` (the same as Q = 1);
@@ -23,7 +24,12 @@ Method
      centred (non-causal) filter;
    * ``auto``: ``velocity_series`` at the queue chosen by
      :func:`energy_model.noise.auto_queue_size` from the phone positions alone (longest
-     gap-free segment; target velocity variance and noise window as given);
+     gap-free segment), with the criterion given (default ``criterion="mse"``,
+     ``reference="centre"``: the least predicted mean squared velocity error at the queue
+     centre, where the estimate is scored; noise from cubic local fits);
+   * ``auto_variance``: the same with ``criterion="variance"`` (Algorithm 1 generalised:
+     smallest Q whose predicted noise variance meets ``target_velocity_variance``; noise from
+     straight-line fits), the behaviour before the MSE criterion;
    * ``auto_doppler``: ``velocity_series`` at the Q of ``qs`` whose speed is closest (RMS)
      to the phone's own RMC speed over ground (a Doppler measurement, independent of the
      positions) at the estimate's effective time: an automatic choice from the phone log
@@ -154,6 +160,8 @@ def _study_pair(
     target_velocity_variance,
     noise_window,
     target_grid,
+    criterion,
+    speed_noise_correction,
 ):
     from scipy.signal import savgol_filter
 
@@ -174,8 +182,15 @@ def _study_pair(
     longest = max(segs, key=len)
 
     q_auto, noise = auto_queue_size(
-        P[longest], dt, target_velocity_variance, max_window=noise_window
+        P[longest], dt, target_velocity_variance, max_window=noise_window, criterion=criterion
     )
+    q_var, noise_var = auto_queue_size(
+        P[longest], dt, target_velocity_variance, max_window=noise_window, criterion="variance"
+    )
+
+    def sigma_v(Q):
+        # predicted std of each velocity component at queue Q (noise of the automatic choice)
+        return float(np.sqrt(noise.velocity_variance(Q))) if speed_noise_correction else None
 
     # Estimates: name -> (per-sample speed, per-sample reference time offset, lookback, ahead)
     methods: dict[str, tuple] = {}
@@ -185,17 +200,18 @@ def _study_pair(
         for s in segs:
             if len(s) >= Q + 1:
                 v = velocity_series(P[s], dt, Q)
-                speed[s] = ground_speed(v[:, 0], v[:, 1])
+                speed[s] = ground_speed(v[:, 0], v[:, 1], sigma_v(Q))
         return speed
 
     for Q in qs:
         methods[f"proposed_q{Q}"] = (proposed(Q), Q * dt / 2.0, Q, 0)
     methods["auto"] = (proposed(q_auto), q_auto * dt / 2.0, q_auto, 0)
+    methods["auto_variance"] = (proposed(q_var), q_var * dt / 2.0, q_var, 0)
     two = np.full(t.shape, np.nan)
     for s in segs:
         if len(s) >= 2:
             v = two_point_velocity(P[s], dt)
-            two[s] = ground_speed(v[:, 0], v[:, 1])
+            two[s] = ground_speed(v[:, 0], v[:, 1], sigma_v(1))
     methods["two_point"] = (two, dt / 2.0, 1, 0)
     for order, window in savgol:
         speed = np.full(t.shape, np.nan)
@@ -228,12 +244,14 @@ def _study_pair(
         ref = np.interp(te, ref_t, ref_speed)
         err = speed[common] - ref
         stats = _stats(err, ref)
-        if name.startswith("proposed_q") or name == "auto":
+        if name.startswith("proposed_q") or name.startswith("auto"):
             ref_now = np.interp(t[common], ref_t, ref_speed)
             stats["rmse_at_newest_mps"] = float(np.sqrt(np.mean((speed[common] - ref_now) ** 2)))
             stats["lag_s"] = float(offset)
         results[name] = stats
     results["auto"]["q"] = int(q_auto)
+    results["auto"]["criterion"] = criterion
+    results["auto_variance"]["q"] = int(q_var)
 
     # Automatic Q from the phone log alone, referenced to its own Doppler speed: the Q whose
     # speed is closest (RMS) to the RMC speed over ground at the estimate's effective time.
@@ -262,7 +280,9 @@ def _study_pair(
     # on identical epochs (those valid for its own queue as well).
     by_target = []
     for target in target_grid:
-        q, nz = auto_queue_size(P[longest], dt, target, max_window=noise_window)
+        q, nz = auto_queue_size(
+            P[longest], dt, target, max_window=noise_window, criterion="variance"
+        )
         speed_q = proposed(q) if q not in qs else methods[f"proposed_q{q}"][0]
         mask = common & (pos >= q) & ((t - q * dt / 2.0) >= ref_t[0])
 
@@ -293,9 +313,13 @@ def _study_pair(
         "best_q": int(best_q),
         "best_rmse_mps": float(best),
         "best_savgol": best_sg,
+        "auto_criterion": criterion,
         "auto_q": int(q_auto),
         "auto_rmse_ratio_to_best": results["auto"]["rmse_mps"] / best,
         "auto_within_10pct_of_best": bool(results["auto"]["rmse_mps"] <= 1.10 * best),
+        "auto_variance_q": int(q_var),
+        "auto_variance_rmse_ratio_to_best": results["auto_variance"]["rmse_mps"] / best,
+        "speed_noise_correction": bool(speed_noise_correction),
         "auto_doppler_q": q_doppler,
         "auto_doppler_rmse_ratio_to_best": (
             results["auto_doppler"]["rmse_mps"] / best if q_doppler is not None else None
@@ -310,7 +334,13 @@ def _study_pair(
             "random_walk_m2ps": float(noise.random_walk_m2ps),
             "sigma_detrended_m": float(noise.sigma_detrended_m),
             "noise_window": int(noise.max_window),
+            "fit_degree": int(noise.fit_degree),
             "target_velocity_variance": float(target_velocity_variance),
+            "variance_criterion_noise": {
+                "sigma_white_m": float(noise_var.sigma_white_m),
+                "random_walk_m2ps": float(noise_var.random_walk_m2ps),
+                "fit_degree": int(noise_var.fit_degree),
+            },
         },
         "auto_by_target": by_target,
     }
@@ -327,6 +357,8 @@ def speed_error_study(
     target_velocity_variance: float = 1.0,
     noise_window: int = 12,
     target_grid=TARGET_GRID,
+    criterion: str = "mse",
+    speed_noise_correction: bool = False,
 ) -> dict:
     """Speed error (RMSE, bias) of velocity estimators per GSDC drive and phone.
 
@@ -347,8 +379,17 @@ def speed_error_study(
     noise_window : int
         ``max_window`` of the noise estimate [samples] (its default, 12).
     target_grid : iterable of float
-        Targets [(m/s)^2] at which the automatic choice is also evaluated
+        Targets [(m/s)^2] at which the variance criterion is also evaluated
         (``auto_by_target``: chosen Q, its RMSE, the best RMSE of ``qs`` on the same epochs).
+    criterion : {"mse", "variance"}
+        Criterion of the ``auto`` method (:func:`energy_model.noise.auto_queue_size`,
+        reference ``"centre"``, since the estimates are scored at their effective time);
+        ``auto_variance`` is always the variance criterion at ``target_velocity_variance``.
+    speed_noise_correction : bool
+        Remove the upward bias of the speed norm of every queue estimate (and the two-point
+        difference) with :func:`energy_model.gnss.ground_speed` ``sigma_v`` = the predicted
+        velocity std of that queue (``noise.velocity_variance(Q)`` of the automatic
+        choice's noise estimate); False: the plain norm.
 
     Returns
     -------
@@ -360,6 +401,8 @@ def speed_error_study(
         the method names and the alignment).
     """
     q_list = _check_qs(qs)
+    if criterion not in ("mse", "variance"):
+        raise ValueError(f"criterion must be 'mse' or 'variance', got {criterion!r}")
     savgol = []
     for w in savgol_windows:
         for k in savgol_orders:
@@ -390,6 +433,8 @@ def speed_error_study(
             float(target_velocity_variance),
             int(noise_window),
             [float(x) for x in target_grid],
+            criterion,
+            bool(speed_noise_correction),
         )
         out[f"{drive}/{phone}"] = {"drive": drive, "phone": phone, **res}
     return out

@@ -30,7 +30,26 @@ The variance of the velocity estimate with queue ``Q`` (Eq. 3.37 weights ``Phi``
     S_k = sum_{i >= k} Phi_i   (since Phi^T C Phi = sum_k S_k^2 for C = min(i, j)),
 
 and :func:`auto_queue_size` picks the smallest Q whose predicted variance meets the target,
-as Algorithm 1 does with the i.i.d. formula.
+as Algorithm 1 does with the i.i.d. formula (``criterion="variance"``).
+
+A variance target ignores the motion: on a vehicle whose speed changes, a longer queue lowers
+the noise but adds lag and curvature error. ``criterion="mse"`` minimises instead the
+predicted mean squared velocity error along the track (:func:`predicted_velocity_mse`)::
+
+    MSE(Q) = Var_noise(Q) + E[b_Q^2],
+    b_Q = j dt^2 (3Q^2 + 6Q - 4) / 120                       (at the queue centre),
+    b_Q = -a Q dt / 2 + j dt^2 ((3Q^2 + 6Q - 4)/120 - Q^2/8)  (at the newest sample),
+
+the model error of the least-squares slope on a motion with acceleration ``a`` and jerk
+``j`` (exact for a cubic). ``E[a^2]`` and ``E[j^2]`` along the track are measured on the trace
+itself by cubic least-squares fits over ``Q + 2`` samples, minus the fits' own noise variance
+(:func:`motion_power`); the noise is then estimated from cubic rather than straight-line fits
+(``degree=3``) so that the motion within a window is not counted as noise.
+
+Limits (measured on the GSDC phone drives, 1 Hz): the phone error is correlated over about a
+second (differences negatively correlated at lags 1-2), which the white + random-walk model
+reads as a random walk; it then over-predicts the noise of long queues several-fold, which
+pushes the MSE choice towards longer queues than the best.
 """
 
 from __future__ import annotations
@@ -66,24 +85,39 @@ def _check_dt(dt) -> float:
     return dt
 
 
-def _window_rss(x: np.ndarray, w: int) -> float:
-    """Mean residual sum of squares of straight-line fits over all windows of ``w`` samples,
-    averaged over windows and columns [m^2]."""
+def _residual_projector(w: int, degree: int) -> np.ndarray:
+    """``M_w = I - H_w``: residual projector of a least-squares polynomial of ``degree`` over
+    ``w`` equally spaced samples [-]."""
+    u = (np.arange(w, dtype=float) - (w - 1) / 2.0) / w
+    X = np.vander(u, degree + 1, increasing=True)
+    return np.eye(w) - X @ np.linalg.pinv(X)
+
+
+def _window_rss(x: np.ndarray, w: int, degree: int = 1) -> float:
+    """Mean residual sum of squares of least-squares polynomial fits of ``degree`` (a straight
+    line by default) over all windows of ``w`` samples, averaged over windows and columns
+    [m^2]."""
     win = np.lib.stride_tricks.sliding_window_view(x, w, axis=0)  # (n-w+1, d, w)
-    t = np.arange(w, dtype=float) - (w - 1) / 2.0
-    c = win - win.mean(axis=-1, keepdims=True)
-    sxx = float(t @ t)
-    rss = np.einsum("...i,...i->...", c, c) - (c @ t) ** 2 / sxx
-    return float(rss.mean())
+    if degree == 1:
+        t = np.arange(w, dtype=float) - (w - 1) / 2.0
+        c = win - win.mean(axis=-1, keepdims=True)
+        sxx = float(t @ t)
+        rss = np.einsum("...i,...i->...", c, c) - (c @ t) ** 2 / sxx
+        return float(rss.mean())
+    r = win @ _residual_projector(w, degree)
+    return float(np.einsum("...i,...i->...", r, win).mean())
 
 
-def _rw_residual_trace(w: int) -> float:
-    """``tr(M_w C_w)``: expected RSS of a line fit to a unit random walk over ``w`` samples."""
+def _rw_residual_trace(w: int, degree: int = 1) -> float:
+    """``tr(M_w C_w)``: expected RSS of a polynomial fit (a line by default) to a unit random
+    walk over ``w`` samples."""
     i = np.arange(1, w + 1, dtype=float)
     C = np.minimum.outer(i, i)
-    X = np.column_stack([np.ones(w), i])
-    H = X @ np.linalg.solve(X.T @ X, X.T)
-    return float(np.trace((np.eye(w) - H) @ C))
+    if degree == 1:
+        X = np.column_stack([np.ones(w), i])
+        H = X @ np.linalg.solve(X.T @ X, X.T)
+        return float(np.trace((np.eye(w) - H) @ C))
+    return float(np.trace(_residual_projector(w, degree) @ C))
 
 
 def _rw_weights_factor(Q: int) -> float:
@@ -125,11 +159,13 @@ class PositionNoise:
     n_samples : int
         Samples used.
     max_window : int
-        Longest line-fit window used [samples].
+        Longest local-fit window used [samples].
     random_walk_se_m2ps : float
         Standard error of ``random_walk_m2ps`` from its spread over contiguous blocks of the
         trace (NaN for short traces) [m^2/s]; a rate below three standard errors is reported as
         0 (not resolved).
+    fit_degree : int
+        Degree of the local polynomial fits the estimate came from [-].
     """
 
     sigma_white_m: float
@@ -139,6 +175,29 @@ class PositionNoise:
     n_samples: int
     max_window: int
     random_walk_se_m2ps: float = float("nan")
+    fit_degree: int = 1
+
+    def filter_variance(self, weights) -> float:
+        """Variance of ``weights @ x`` (samples in time order) under this noise [m^2].
+
+        ``sigma_w^2 w^T w + q dt sum_m S_m^2`` with the tail sums ``S_m = sum_{k >= m} w_k``,
+        ``m = 1..len-1``; exact for the random-walk part when ``sum w = 0`` (any difference
+        filter: velocity, acceleration, jerk weights), which is required.
+
+        Parameters
+        ----------
+        weights : array_like
+            Filter weights, shape ``(m,)`` [-]; divide the result by ``dt^(2 r)`` for an
+            ``r``-th derivative.
+        """
+        w = np.asarray(weights, dtype=float)
+        if w.ndim != 1 or w.size < 2 or not np.all(np.isfinite(w)):
+            raise ValueError("weights must be a finite 1-D array of at least 2 values")
+        if abs(w.sum()) > 1e-9 * max(1.0, float(np.abs(w).sum())):
+            raise ValueError("weights must sum to zero (a difference filter)")
+        tails = np.cumsum(w[::-1])[::-1][1:]
+        dt = self.dt_s
+        return float(self.sigma_white_m**2 * (w @ w) + self.random_walk_m2ps * dt * (tails @ tails))
 
     def velocity_variance(self, Q: int) -> float:
         """Predicted variance of the velocity estimate with queue ``Q`` [(m/s)^2].
@@ -156,19 +215,21 @@ class PositionNoise:
         return float(np.sqrt(self.velocity_variance(1) * self.dt_s**2 / 2.0))
 
 
-def _fit_parts(x: np.ndarray, ws: np.ndarray, design: np.ndarray):
+def _fit_parts(x: np.ndarray, ws: np.ndarray, design: np.ndarray, degree: int = 1):
     """Non-negative least squares of the mean window RSS on the white and random-walk terms;
     returns ``(sigma_w^2, q dt)`` (``q dt = 0`` when ``design`` has one column)."""
     from scipy.optimize import nnls
 
-    rss = np.array([_window_rss(x, int(w)) for w in ws])
+    rss = np.array([_window_rss(x, int(w), degree) for w in ws])
     # relative weighting: each window's equation scaled by its white-noise term
-    scale = 1.0 / (ws - 2.0)
+    scale = 1.0 / design[:, 0]
     coef, _ = nnls(design * scale[:, None], rss * scale)
     return float(coef[0]), float(coef[1]) if coef.size > 1 else 0.0
 
 
-def estimate_position_noise(positions, dt, *, max_window: int = 12) -> PositionNoise:
+def estimate_position_noise(
+    positions, dt, *, max_window: int = 12, degree: int = 1
+) -> PositionNoise:
     """Estimate the positioning noise that matters for differencing, from the trace alone.
 
     Parameters
@@ -179,7 +240,13 @@ def estimate_position_noise(positions, dt, *, max_window: int = 12) -> PositionN
     dt : float
         Sampling interval [s].
     max_window : int
-        Longest line-fit window [samples], at least 4.
+        Longest local-fit window [samples], at least ``degree + 3``.
+    degree : int
+        Degree of the local least-squares polynomials whose residuals measure the noise
+        (1: straight lines, as in the module docstring; 2 or 3 absorb the vehicle's
+        acceleration and jerk over the window, for coarse sampling of a vehicle whose speed
+        changes within a window). The residual-variance factor becomes ``w - degree - 1``
+        and ``M_w`` the residual projector of that polynomial.
 
     Returns
     -------
@@ -188,17 +255,29 @@ def estimate_position_noise(positions, dt, *, max_window: int = 12) -> PositionN
     """
     x = _positions_matrix(positions)
     dt = _check_dt(dt)
+    if (
+        isinstance(degree, bool)
+        or not isinstance(degree, (int, np.integer))
+        or not 1 <= degree <= 4
+    ):
+        raise ValueError(f"degree must be an integer in 1..4, got {degree!r}")
+    degree = int(degree)
+    lowest = max(4, degree + 3)
     if isinstance(max_window, bool) or not isinstance(max_window, (int, np.integer)):
-        raise ValueError(f"max_window must be an integer >= 4, got {max_window!r}")
-    if max_window < 4:
-        raise ValueError(f"max_window must be an integer >= 4, got {max_window!r}")
+        raise ValueError(f"max_window must be an integer >= {lowest}, got {max_window!r}")
+    if max_window < lowest:
+        raise ValueError(
+            f"max_window must be an integer >= {lowest} (degree {degree}), got {max_window!r}"
+        )
     n = x.shape[0]
     wmax = int(min(max_window, n // 3))
-    if wmax < 4:
-        raise ValueError(f"positions needs at least 12 samples to estimate the noise, got {n}")
-    ws = np.arange(3, wmax + 1)
-    design = np.column_stack([ws - 2.0, [_rw_residual_trace(int(w)) for w in ws]])
-    var_white, step_var = _fit_parts(x, ws, design)
+    if wmax < lowest:
+        raise ValueError(
+            f"positions needs at least {3 * lowest} samples to estimate the noise, got {n}"
+        )
+    ws = np.arange(degree + 2, wmax + 1)
+    design = np.column_stack([ws - degree - 1.0, [_rw_residual_trace(int(w), degree) for w in ws]])
+    var_white, step_var = _fit_parts(x, ws, design, degree)
     # Significance of the slow part: spread of the estimate over contiguous blocks. Under a
     # strong white part a small random-walk rate is not resolved, and a spurious one would
     # dominate the predicted variance of long queues; below 3 standard errors it is set to 0
@@ -208,11 +287,13 @@ def estimate_position_noise(positions, dt, *, max_window: int = 12) -> PositionN
     step_se = float("nan")
     if n_blocks >= 4:
         size = n // n_blocks
-        blocks = [_fit_parts(x[k * size : (k + 1) * size], ws, design)[1] for k in range(n_blocks)]
+        blocks = [
+            _fit_parts(x[k * size : (k + 1) * size], ws, design, degree)[1] for k in range(n_blocks)
+        ]
         step_se = float(np.std(blocks, ddof=1) / np.sqrt(n_blocks))
         if step_var < 3.0 * step_se:
             step_var = 0.0
-            var_white = _fit_parts(x, ws, design[:, :1])[0]
+            var_white = _fit_parts(x, ws, design[:, :1], degree)[0]
     t = np.arange(n, dtype=float)
     tc = t - t.mean()
     xc = x - x.mean(axis=0)
@@ -227,16 +308,218 @@ def estimate_position_noise(positions, dt, *, max_window: int = 12) -> PositionN
         dt_s=dt,
         n_samples=n,
         max_window=wmax,
+        fit_degree=degree,
     )
 
 
-def auto_queue_size(
-    positions, dt, target_velocity_variance=1.0, *, max_window: int = 12, strict: bool = True
-):
-    """Choose the queue size from the noise estimated on the trace (Algorithm 1, generalised).
+def derivative_weights(window: int, order: int, degree: int = 3) -> np.ndarray:
+    """Weights of the ``order``-th derivative at the centre of a least-squares polynomial.
 
-    The smallest ``Q`` with ``PositionNoise.velocity_variance(Q) <= target`` (the white part
-    falls as ``Q^-3``, the slow part only as ``Q^-1``).
+    ``d^order/dt^order`` of the polynomial of ``degree`` fitted to ``window`` equally spaced
+    samples, at the window centre, is ``(w @ x) / dt^order`` with ``w = order! * pinv(V)[order]``
+    and ``V`` the Vandermonde matrix of the centred sample times ``u = j - (window-1)/2``.
+
+    Parameters
+    ----------
+    window : int
+        Samples in the window, more than ``degree`` [-].
+    order : int
+        Derivative order, ``1 <= order <= degree`` [-].
+    degree : int
+        Polynomial degree [-].
+
+    Returns
+    -------
+    numpy.ndarray
+        Weights, shape ``(window,)``, oldest sample first [-]; they sum to zero.
+    """
+    import math
+
+    if not (1 <= order <= degree < window):
+        raise ValueError(
+            f"derivative_weights needs 1 <= order <= degree < window, got order={order}, "
+            f"degree={degree}, window={window}"
+        )
+    u = np.arange(window, dtype=float) - (window - 1) / 2.0
+    V = np.vander(u, degree + 1, increasing=True)
+    return np.linalg.pinv(V)[order] * math.factorial(order)
+
+
+def _windowed(x: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """``w @ x[k : k + len(w)]`` for every ``k``, per column: shape ``(n - len(w) + 1, d)``."""
+    m = w.size
+    out = np.empty((x.shape[0] - m + 1, x.shape[1]))
+    for j in range(x.shape[1]):
+        out[:, j] = np.convolve(x[:, j], w[::-1], mode="valid")
+    return out
+
+
+def motion_power(positions, dt, window: int, noise: PositionNoise) -> tuple[float, float]:
+    """Mean square of the along-track acceleration and jerk of the true motion, from the trace.
+
+    A cubic is fitted by least squares over every ``window`` consecutive samples; its first,
+    second and third derivatives at the window centre (:func:`derivative_weights`) give the
+    velocity ``V``, acceleration ``A`` and jerk ``J`` estimates. ``A`` and ``J`` are projected
+    onto the direction of motion, ``A . V / |V|`` (the component a speed error sees; for 1-D
+    positions the value itself), and the noise's own contribution is removed:
+
+        a2 = max(mean((A.V/|V|)^2) - Var_noise[A], 0),
+        Var_noise[A] = noise.filter_variance(w_2) / dt^4,
+
+    and likewise ``j2`` with ``w_3`` and ``dt^6``. A wider window lowers the noise of the
+    estimate (as ``window^-5`` and ``window^-7``) but smooths the motion's own derivatives.
+
+    Parameters
+    ----------
+    positions : array_like
+        Positions, shape ``(n,)`` or ``(n, d)`` [m].
+    dt : float
+        Sampling interval [s].
+    window : int
+        Samples per cubic fit, at least 4 and at most ``n`` [-].
+    noise : PositionNoise
+        Noise of the trace (:func:`estimate_position_noise`).
+
+    Returns
+    -------
+    a2 : float
+        Mean squared along-track acceleration [(m/s^2)^2].
+    j2 : float
+        Mean squared along-track jerk [(m/s^3)^2].
+    """
+    x = _positions_matrix(positions)
+    dt = _check_dt(dt)
+    window = int(window)
+    if not 4 <= window <= x.shape[0]:
+        raise ValueError(f"window must be in 4..{x.shape[0]} (samples), got {window}")
+    ws = [derivative_weights(window, k) for k in (1, 2, 3)]
+    V, A, J = (_windowed(x, w) / dt**k for k, w in enumerate(ws, start=1))
+    if x.shape[1] == 1:
+        at, jt = A[:, 0], J[:, 0]
+    else:
+        speed = np.linalg.norm(V, axis=1)
+        moving = speed > 0
+        safe = np.where(moving, speed, 1.0)
+        at = np.where(moving, (A * V).sum(axis=1) / safe, np.sqrt((A * A).mean(axis=1)))
+        jt = np.where(moving, (J * V).sum(axis=1) / safe, np.sqrt((J * J).mean(axis=1)))
+    a2 = float(np.mean(at * at)) - noise.filter_variance(ws[1]) / dt**4
+    j2 = float(np.mean(jt * jt)) - noise.filter_variance(ws[2]) / dt**6
+    return max(a2, 0.0), max(j2, 0.0)
+
+
+def _lag_factors(Q: int, dt: float) -> tuple[float, float]:
+    """Velocity error of the queue per unit acceleration and per unit jerk [s, s^2].
+
+    The least-squares slope over ``Q+1`` samples, expanded about the queue centre, is
+    ``v_c + j dt^2 (3Q^2 + 6Q - 4) / 120`` (the ratio ``sum u^4 / sum u^2 = (3N^2 - 7)/20``
+    of the centred sample ages, ``N = Q + 1``); at the newest sample the true velocity is
+    ``v_c + a Q dt / 2 + j (Q dt / 2)^2 / 2``.
+    """
+    c = dt * dt * (3.0 * Q * Q + 6.0 * Q - 4.0) / 120.0
+    return Q * dt / 2.0, c
+
+
+def predicted_velocity_mse(
+    positions,
+    dt,
+    queue_sizes,
+    *,
+    noise: PositionNoise | None = None,
+    reference: str = "centre",
+    max_window: int = 12,
+    noise_degree: int = 3,
+) -> np.ndarray:
+    """Predicted mean squared error of the queue's velocity along the track, per queue size.
+
+    ``MSE(Q) = Var_noise(Q) + E[b_Q^2]``: the noise part is
+    :meth:`PositionNoise.velocity_variance` (white and slow parts); the model part ``b_Q`` is
+    the error of the least-squares slope on the trace's own motion (:func:`_lag_factors`):
+
+    - ``reference="centre"`` (the estimate compared at its effective time ``t_k - Q dt/2``):
+      ``E[b^2] = j2 * (dt^2 (3Q^2 + 6Q - 4) / 120)^2``;
+    - ``reference="newest"`` (compared at the newest sample ``t_k``):
+      ``E[b^2] = a2 (Q dt / 2)^2 + j2 (dt^2 ((3Q^2 + 6Q - 4)/120 - Q^2/8))^2``
+      (acceleration and jerk of a stationary motion are uncorrelated at one instant);
+
+    with ``a2, j2`` from :func:`motion_power` over a window of ``Q + 2`` samples (at least 4):
+    the motion's derivatives measured at the scale of the queue itself, wider than the queue
+    so the cubic has residual degrees of freedom. Once that window outgrows the motion's own
+    time scale the cubic smooths the derivatives away and the measured power falls; since a
+    longer queue never follows the motion better, ``E[b_Q^2]`` is taken as the running
+    maximum over ``Q' <= Q``.
+
+    Parameters
+    ----------
+    positions : array_like
+        Positions, shape ``(n,)`` or ``(n, d)`` [m].
+    dt : float
+        Sampling interval [s].
+    queue_sizes : iterable of int
+        Queue sizes, each in ``1..n-2`` [-].
+    noise : PositionNoise, optional
+        Noise estimate; default :func:`estimate_position_noise` with ``max_window`` and
+        ``degree=noise_degree``.
+    reference : {"centre", "newest"}
+        The time the estimate is compared at.
+    max_window, noise_degree : int
+        Passed to :func:`estimate_position_noise` when ``noise`` is not given.
+
+    Returns
+    -------
+    numpy.ndarray
+        Predicted MSE per queue size [(m/s)^2].
+    """
+    if reference not in ("centre", "newest"):
+        raise ValueError(f"reference must be 'centre' or 'newest', got {reference!r}")
+    x = _positions_matrix(positions)
+    dt = _check_dt(dt)
+    if noise is None:
+        noise = estimate_position_noise(x, dt, max_window=max_window, degree=noise_degree)
+    qs = [int(q) for q in queue_sizes]
+    n = x.shape[0]
+    if not qs or any(q < 1 or q > n - 2 for q in qs):
+        raise ValueError(f"queue_sizes must be integers in 1..{n - 2}, got {list(queue_sizes)}")
+    top = max(qs)
+    bias2 = np.empty(top)
+    for Q in range(1, top + 1):
+        a2, j2 = motion_power(x, dt, max(Q + 2, 4), noise)
+        fa, fj = _lag_factors(Q, dt)
+        if reference == "centre":
+            bias2[Q - 1] = j2 * fj * fj
+        else:
+            fjn = fj - (Q * dt) ** 2 / 8.0
+            bias2[Q - 1] = a2 * fa * fa + j2 * fjn * fjn
+    # a longer queue never follows the motion better: once the window outgrows the motion's
+    # time scale the cubic fits smooth its derivatives away, so the model error is carried as
+    # the running maximum over shorter queues
+    bias2 = np.maximum.accumulate(bias2)
+    return np.array([noise.velocity_variance(Q) + bias2[Q - 1] for Q in qs])
+
+
+def auto_queue_size(
+    positions,
+    dt,
+    target_velocity_variance=1.0,
+    *,
+    max_window: int = 12,
+    strict: bool = True,
+    criterion: str = "variance",
+    reference: str = "centre",
+    max_queue: int | None = None,
+    noise_degree: int | None = None,
+):
+    """Choose the queue size from the trace itself (Algorithm 1, generalised).
+
+    Two criteria:
+
+    - ``criterion="variance"`` (default, Algorithm 1's): the smallest ``Q`` with
+      ``PositionNoise.velocity_variance(Q) <= target`` (the white part falls as ``Q^-3``, the
+      slow part only as ``Q^-1``). It ignores the vehicle's motion: on a vehicle whose speed
+      changes, a longer queue lowers the noise but adds lag and curvature error.
+    - ``criterion="mse"``: the ``Q`` in ``1..max_queue`` minimising the predicted mean squared
+      velocity error :func:`predicted_velocity_mse` (noise variance + model error of the
+      queue on this trace's own acceleration and jerk), compared at ``reference``; no target
+      is needed (``target_velocity_variance`` and ``strict`` are then unused).
 
     Parameters
     ----------
@@ -245,13 +528,24 @@ def auto_queue_size(
     dt : float
         Sampling interval [s].
     target_velocity_variance : float
-        Largest admissible variance of the velocity estimate [(m/s)^2].
+        Largest admissible variance of the velocity estimate [(m/s)^2] ("variance").
     max_window : int
-        Longest line-fit window of the noise estimate [samples].
+        Longest local-fit window of the noise estimate [samples].
     strict : bool
-        When no ``Q < n`` meets the target: raise ``ValueError`` (True) or return
-        ``Q = n - 1``, the lowest variance the trace allows (False; check
+        ("variance") When no ``Q < n`` meets the target: raise ``ValueError`` (True) or
+        return ``Q = n - 1``, the lowest variance the trace allows (False; check
         ``noise.velocity_variance(Q)`` against the target).
+    criterion : {"variance", "mse"}
+        The selection rule (above).
+    reference : {"centre", "newest"}
+        ("mse") Time the velocity is meant for: the queue centre ``t_k - Q dt/2`` (the
+        effective time of the least-squares slope) or the newest sample ``t_k``.
+    max_queue : int, optional
+        ("mse") Largest queue considered; default ``min(n // 4, 200)`` (at least 1).
+    noise_degree : int, optional
+        Degree of the local fits of the noise estimate (:func:`estimate_position_noise`);
+        default 1 for "variance" (straight lines) and 3 for "mse" (cubics: the motion's
+        acceleration and jerk over a window would otherwise be counted as noise).
 
     Returns
     -------
@@ -266,8 +560,24 @@ def auto_queue_size(
             f"target_velocity_variance must be a finite positive number, got "
             f"{target_velocity_variance!r}"
         )
-    noise = estimate_position_noise(positions, dt, max_window=max_window)
+    if criterion not in ("variance", "mse"):
+        raise ValueError(f"criterion must be 'variance' or 'mse', got {criterion!r}")
+    if reference not in ("centre", "newest"):
+        raise ValueError(f"reference must be 'centre' or 'newest', got {reference!r}")
+    degree = (1 if criterion == "variance" else 3) if noise_degree is None else noise_degree
+    noise = estimate_position_noise(positions, dt, max_window=max_window, degree=degree)
     n = noise.n_samples
+    if criterion == "mse":
+        limit = n - 2
+        if max_queue is None:
+            max_queue = max(1, min(n // 4, 200))
+        if isinstance(max_queue, bool) or not isinstance(max_queue, (int, np.integer)):
+            raise ValueError(f"max_queue must be an integer in 1..{limit}, got {max_queue!r}")
+        if not 1 <= max_queue <= limit:
+            raise ValueError(f"max_queue must be an integer in 1..{limit}, got {max_queue!r}")
+        qs = np.arange(1, int(max_queue) + 1)
+        mse = predicted_velocity_mse(positions, dt, qs, noise=noise, reference=reference)
+        return int(qs[int(np.argmin(mse))]), noise
     # both terms of the predicted variance decrease with Q: bisection for the smallest Q
     if noise.velocity_variance(n - 1) <= target:
         lo, hi = 1, n - 1

@@ -185,7 +185,9 @@ def _process_trial(trial):
 
     mean_std = TABLE_5_3[(trial.terrain, target)][1]
     q_prop = queue_size(mean_std, dt)
-    q_auto, noise = auto_queue_size(s, dt, AUTO_TARGET_VELOCITY_VARIANCE, strict=False)
+    q_auto, noise = auto_queue_size(
+        s, dt, AUTO_TARGET_VELOCITY_VARIANCE, strict=False, criterion="variance"
+    )
     v_prop = velocity_series(s, dt, q_prop)[q_prop:]
     v_tp = two_point_velocity(s, dt)[1:]
     v_auto = velocity_series(s, dt, q_auto)[q_auto:]
@@ -284,19 +286,29 @@ def queue_choice_study(
 
     Speed ``0.7 + 0.3 sin(2 pi t / 20 s)`` m/s for 300 s at 5 Hz; error Gauss-Markov
     (``sigma_gm_m``, 300 s) plus white (``sigma_white_m``). Per seed: Q, speed RMSE against the
-    truth, and realised velocity-noise variance (the filter applied to the error alone).
+    truth at the newest sample, and realised velocity-noise variance (the filter applied to the
+    error alone), for
+
+    - ``auto``: :func:`~energy_model.noise.auto_queue_size` with ``criterion="variance"`` at
+      the target;
+    - ``auto_mse``: the same with ``criterion="mse", reference="newest"`` (no target: the
+      least predicted mean squared error at the newest sample, where the RMSE is scored);
+    - ``total_std``: Algorithm 1 fed with the total std ``hypot(sigma_white, sigma_gm)``;
+    - ``best``: the Q of ``1..80`` with the least RMSE against the truth (an oracle, for
+      scale).
 
     Returns
     -------
     dict
-        ``{"target": .., "auto": {...}, "total_std": {...}}`` with means over the seeds.
+        ``{"target_velocity_variance": .., "seeds": .., "auto": {...}, "auto_mse": {...},
+        "total_std": {...}, "best": {...}}`` with means over the seeds.
     """
     from .noise import auto_queue_size
     from .simulation import gauss_markov
     from .velocity import queue_size, velocity_series
 
     dt, n = 0.2, 1500
-    rows = {"auto": [], "total_std": []}
+    rows = {"auto": [], "auto_mse": [], "total_std": [], "best": []}
     for seed in seeds:
         rng = np.random.default_rng(seed)
         t = np.arange(n) * dt
@@ -304,9 +316,17 @@ def queue_choice_study(
         speed = 0.7 + 0.3 * np.sin(w * t)
         dist = 0.7 * t + 0.3 / w * (1 - np.cos(w * t))
         err = gauss_markov(n, dt, sigma_gm_m, 300.0, rng) + rng.normal(0.0, sigma_white_m, n)
-        q_auto, _ = auto_queue_size(dist + err, dt, target_velocity_variance)
+        x = dist + err
+        q_auto, _ = auto_queue_size(x, dt, target_velocity_variance, criterion="variance")
+        q_mse, _ = auto_queue_size(x, dt, criterion="mse", reference="newest")
         q_tot = queue_size(np.hypot(sigma_white_m, sigma_gm_m), dt, target_velocity_variance)
-        for name, Q in (("auto", q_auto), ("total_std", q_tot)):
+        rmse = {
+            Q: float(np.sqrt(np.mean((velocity_series(x, dt, Q)[40:] - speed[40:]) ** 2)))
+            for Q in range(1, 81)
+        }
+        q_best = min(rmse, key=rmse.get)
+        choices = (("auto", q_auto), ("auto_mse", q_mse), ("total_std", q_tot), ("best", q_best))
+        for name, Q in choices:
             v = velocity_series(dist + err, dt, Q)
             rows[name].append(
                 (
@@ -369,14 +389,34 @@ def run_reproduction(
         fit = identify_parameters(v_mean, p_mean, labels)
         fit_note = "Km, Kv, Kt per terrain fitted (identify_parameters)"
     except IdentificationError as exc:
-        # Two speeds per terrain leave Km practically unidentifiable (the residual changes by
-        # hundredths of a watt along a ridge Km -> large, Kv, Kt -> small): fix Km at the value
-        # fitted to the thesis's Table 5.1 and fit Kv and Kt per terrain.
-        fit = _profile_fit(v_mean, p_mean, labels, TABLE_FIT_KM)
-        fit_note = (
-            f"full fit failed ({exc}); Km fixed at {TABLE_FIT_KM} W/N^2 (fit of Table 5.1), "
-            "Kv and Kt per terrain fitted"
-        )
+        # Two speeds per terrain leave Km practically unidentifiable: the residual changes by
+        # hundredths of a watt along a ridge Km -> large, Kv, Kt -> small, and the optimiser
+        # crawls along it until its evaluation budget runs out. Retry once from the profile
+        # fit at the Table 5.1 Km; if that fails too, fix Km there and fit Kv and Kt per
+        # terrain, and report the ridge (profile RMSE at Km and at 10 Km).
+        profile = _profile_fit(v_mean, p_mean, labels, TABLE_FIT_KM)
+        start = {
+            "Km": profile.Km,
+            "Kv": profile.Kv,
+            "Kt": {t: profile.Kt[t] for t in profile.Kt},
+        }
+        try:
+            fit = identify_parameters(v_mean, p_mean, labels, initial=start)
+            fit_note = (
+                f"Km, Kv, Kt per terrain fitted (identify_parameters, started from the profile "
+                f"fit at Km = {TABLE_FIT_KM} W/N^2 after the default starts failed: {exc})"
+            )
+        except IdentificationError as exc2:
+            far = _profile_fit(v_mean, p_mean, labels, 10.0 * TABLE_FIT_KM)
+            fit = profile
+            why2 = exc2.optimizer_message or str(exc2)
+            fit_note = (
+                f"full fit failed ({exc}; from the profile fit as well: {why2}): the "
+                f"cost falls monotonically along Km (profile RMSE {profile.rmse_w:.4f} W at "
+                f"Km = {TABLE_FIT_KM}, {far.rmse_w:.4f} W at Km = {10 * TABLE_FIT_KM:.4g} "
+                f"W/N^2), so Km is not identifiable from two speeds per terrain; Km fixed at "
+                f"{TABLE_FIT_KM} W/N^2 (fit of Table 5.1), Kv and Kt per terrain fitted"
+            )
     powers = [_trial_powers(r, fit.model(r.terrain)) for r in results]
 
     conditions = [(t, s) for t in TERRAINS for s in SPEEDS_MPS]
@@ -743,10 +783,18 @@ def format_reproduction(rep: Reproduction) -> str:
         f"Automatic Q vs Algorithm 1 on the total std (varying speed, Gauss-Markov + white error,"
         f" target {q['target_velocity_variance']} (m/s)^2, {q['seeds']} seeds):"
     )
-    for name, label in (("auto", "auto Q"), ("total_std", "Alg. 1, total std")):
+    labels = (
+        ("auto", "auto Q, variance"),
+        ("auto_mse", "auto Q, least MSE"),
+        ("total_std", "Alg. 1, total std"),
+        ("best", "best Q (oracle)"),
+    )
+    for name, label in labels:
+        if name not in q:
+            continue
         r = q[name]
         lines.append(
-            f"  {label:18} mean Q {r['Q_mean']:5.1f}  speed RMSE {r['speed_rmse_mps']:.3f} m/s "
+            f"  {label:19} mean Q {r['Q_mean']:5.1f}  speed RMSE {r['speed_rmse_mps']:.3f} m/s "
             f"(worst {r['speed_rmse_max_mps']:.3f})  velocity-noise variance "
             f"{r['noise_variance_mps2']:.4f} (m/s)^2"
         )

@@ -104,7 +104,12 @@ def test_one_drive_alignment(one_drive):
         )
 
 
-def test_full_check_all_phones(gsdc_dir):
+@pytest.fixture(scope="module")
+def full_check(gsdc_dir):
+    return run_gsdc_check(gsdc_dir)
+
+
+def test_full_check_all_phones(full_check):
     """All four phones: the proposed estimator at its best Q and at the automatic Q beats the
     two-point difference; the two-point error agrees with the README's independent table.
 
@@ -113,7 +118,7 @@ def test_full_check_all_phones(gsdc_dir):
     noise module's defaults and for a target picked on the other drive; on these drives it
     does not in general, so it is checked for consistency here, not asserted.
     """
-    check = run_gsdc_check(gsdc_dir)
+    check = full_check
     json.dumps(check)  # JSON-ready
     assert check["pairs"] == 4 and check["qs"] == list(range(1, 21))
     for key, r in check["results"].items():
@@ -136,6 +141,63 @@ def test_full_check_all_phones(gsdc_dir):
     s = check["summary"]
     assert s["proposed_best_beats_two_point"] == 4
     assert s["auto_doppler_within_10pct_of_best"] == 4
+
+
+# The least-predicted-MSE criterion was designed on this phone (and on simulated tracks);
+# the other three are held out.
+DESIGN_PHONE = f"{MTV1}/Pixel4"
+
+
+def test_mse_auto_q_on_held_out_phones(full_check):
+    """The automatic Q (``criterion="mse"``, the study's default) against the best Q of 1..20.
+
+    Reached, without any tuning on these phones: within 10 % of the best RMSE on two of the
+    three held-out phones (MTV-1 Pixel 4 XL Modded, MTV-2 Pixel 4 XL) and within 20 % on the
+    third (MTV-2 Pixel 4); on the design phone itself it is 66 % worse than the best (its
+    1 Hz phone error is correlated over about a second, which the white + random-walk noise
+    model reads as a random walk and so over-predicts the noise of long queues). The mean
+    ratio over the held-out phones is well below the variance criterion's (default target).
+    """
+    res = full_check["results"]
+    study = full_check["study"]
+    held_out = [k for k in res if k != DESIGN_PHONE]
+    assert len(held_out) == 3
+    for key in res:
+        assert study[key]["auto_criterion"] == "mse"
+        assert study[key]["methods"]["auto"]["criterion"] == "mse"
+    ratios = {k: res[k]["auto_rmse_ratio_to_best"] for k in held_out}
+    within = [k for k in held_out if ratios[k] <= 1.10]
+    assert set(within) == {f"{MTV1}/Pixel4XLModded", "2020-06-05-US-MTV-2/Pixel4XL"}, ratios
+    assert max(ratios.values()) < 1.20, ratios
+    var_ratios = [study[k]["auto_variance_rmse_ratio_to_best"] for k in held_out]
+    assert np.mean(list(ratios.values())) < np.mean(var_ratios) - 0.15
+    # the variance criterion is still the one reported as auto_variance, unchanged
+    for key in res:
+        q_var = study[key]["auto_variance_q"]
+        assert study[key]["methods"]["auto_variance"]["q"] == q_var
+        assert study[key]["methods"]["auto_variance"]["rmse_mps"] == pytest.approx(
+            study[key]["methods"][f"proposed_q{q_var}"]["rmse_mps"]
+        )
+
+
+def test_speed_noise_correction_removes_the_norm_bias(gsdc_dir, one_drive):
+    """``ground_speed`` with the predicted velocity std: the two-point speed's upward bias
+    (the norm of a noisy vector) shrinks; the RMSE changes by under 2 %."""
+    corr = speed_error_study(
+        gsdc_dir, drives=[MTV1], phones=["Pixel4"], speed_noise_correction=True, target_grid=()
+    )[f"{MTV1}/Pixel4"]
+    assert corr["speed_noise_correction"] and not one_drive["speed_noise_correction"]
+    before = one_drive["methods"]["two_point"]
+    after = corr["methods"]["two_point"]
+    assert before["bias_mps"] > 0
+    assert abs(after["bias_mps"]) < abs(before["bias_mps"])
+    assert_allclose(after["rmse_mps"], before["rmse_mps"], rtol=0.02)
+    q = one_drive["best_q"]
+    assert_allclose(
+        corr["methods"][f"proposed_q{q}"]["rmse_mps"],
+        one_drive["methods"][f"proposed_q{q}"]["rmse_mps"],
+        rtol=0.02,
+    )
 
 
 # ----------------------------------------------------------------------- synthetic drive
@@ -225,3 +287,5 @@ def test_bad_input(tmp_path, gsdc_dir):
         speed_error_study(gsdc_dir, savgol_windows=(6,))
     with pytest.raises(ValueError, match="no drive/phone pair"):
         speed_error_study(gsdc_dir, phones=["Nokia3310"])
+    with pytest.raises(ValueError, match="criterion"):
+        speed_error_study(gsdc_dir, criterion="oracle")

@@ -187,3 +187,181 @@ def test_auto_queue_is_the_smallest_meeting_the_target():
         Q, noise = auto_queue_size(x, DT, target)
         assert noise.velocity_variance(Q) <= target
         assert Q == 1 or noise.velocity_variance(Q - 1) > target
+
+
+# ------------------------------------------------------------ least predicted MSE criterion
+
+
+@pytest.mark.parametrize("window", [4, 5, 8, 13])
+@pytest.mark.parametrize("order", [1, 2, 3])
+def test_derivative_weights_equal_savitzky_golay(window, order):
+    from scipy.signal import savgol_coeffs
+
+    from energy_model.noise import derivative_weights
+
+    w = derivative_weights(window, order)
+    # savgol_coeffs(use="dot") is also oldest sample first, evaluated at the window centre
+    ref = savgol_coeffs(window, 3, deriv=order, use="dot", pos=(window - 1) / 2)
+    assert_allclose(w, ref, atol=1e-10)
+    assert abs(w.sum()) < 1e-10
+
+
+@pytest.mark.parametrize("Q", [1, 2, 3, 6, 11])
+def test_lag_factors_exact_on_a_cubic(Q):
+    """On ``x = a t^2 / 2 + j t^3 / 6`` the queue's slope minus the velocity at the queue
+    centre is ``j dt^2 (3Q^2 + 6Q - 4)/120``, and minus the velocity at the newest sample it
+    is ``-a_c Q dt/2 + j dt^2 ((3Q^2+6Q-4)/120 - Q^2/8)`` (the expansion is exact for a
+    cubic)."""
+    from energy_model.noise import _lag_factors
+
+    a, j = 0.7, -0.3
+    t = np.arange(40) * DT
+    x = a * t**2 / 2 + j * t**3 / 6
+    v_hat = velocity_series(x, DT, Q)[Q:]
+    tn = t[Q:]
+    tc = tn - Q * DT / 2
+    fa, fj = _lag_factors(Q, DT)
+    assert_allclose(v_hat - (a * tc + j * tc**2 / 2), j * fj, atol=1e-9)
+    a_c = a + j * tc
+    expected_newest = -a_c * fa + j * (fj - (Q * DT) ** 2 / 8)
+    assert_allclose(v_hat - (a * tn + j * tn**2 / 2), expected_newest, atol=1e-9)
+
+
+def test_motion_power_removes_the_noise_of_its_own_filter():
+    """Sinusoidal speed, white noise of known std: the along-track acceleration and jerk
+    power, with the filter's noise removed, agree with the same filter on the clean motion
+    (Monte Carlo over seeds), whereas the raw power is far above it."""
+    from energy_model.noise import motion_power
+
+    n, sigma = 3000, 0.05
+    t = np.arange(n) * DT
+    w = 2 * np.pi / 10.0
+    x = 0.5 * t + 0.4 / w * (1 - np.cos(w * t))
+    truth = PositionNoise(sigma, 0.0, sigma, DT, n, 12)
+    none = PositionNoise(0.0, 0.0, 0.0, DT, n, 12)
+    window = 15
+    clean = motion_power(x, DT, window, none)
+    # the filter sees the true derivatives (a = 0.4 w sin, j = 0.4 w^2 cos) up to smoothing
+    assert_allclose(clean, [(0.4 * w) ** 2 / 2, (0.4 * w * w) ** 2 / 2], rtol=0.15)
+    rng = np.random.default_rng(5)
+    est, raw = [], []
+    for _ in range(10):
+        xn = x + rng.normal(0, sigma, n)
+        est.append(motion_power(xn, DT, window, truth))
+        raw.append(motion_power(xn, DT, window, none))
+    assert_allclose(np.mean(est, axis=0), clean, rtol=0.1)
+    assert np.mean(raw, axis=0)[1] > 3 * clean[1]
+
+
+def test_predicted_mse_follows_the_realised_error():
+    """The predicted MSE curve against the realised MSE of the queue (compared at the queue
+    centre) on a simulated correlated-noise track: within 45 % for Q >= 5 (the Gauss-Markov
+    error is only locally a random walk), within 25 % around the optimum, and the predicted
+    optimum within 10 samples of the realised one."""
+    from energy_model.noise import predicted_velocity_mse
+
+    rng = np.random.default_rng(0)
+    n = 1500
+    t = np.arange(n) * DT
+    w = 2 * np.pi / 20.0
+    x = 0.7 * t + 0.3 / w * (1 - np.cos(w * t))
+    x = x + gauss_markov(n, DT, 1.1, 300.0, rng) + rng.normal(0, 0.1, n)
+    qs = np.array([2, 5, 10, 20, 30, 40, 60])
+    pred = predicted_velocity_mse(x, DT, qs)
+    real = np.array(
+        [
+            np.mean(
+                (velocity_series(x, DT, Q)[200:] - 0.7 - 0.3 * np.sin(w * (t[200:] - Q * DT / 2)))
+                ** 2
+            )
+            for Q in qs
+        ]
+    )
+    assert_allclose(pred[1:], real[1:], rtol=0.45)
+    assert_allclose(pred[3:6], real[3:6], rtol=0.25)
+    assert abs(qs[np.argmin(pred)] - qs[np.argmin(real)]) <= 10
+
+
+def _mse_vs_algorithm_1(seed, *, sigma_white, sigma_gm, tau, period):
+    """RMSE at the newest sample of: the mse criterion, Algorithm 1 on the total std at the
+    targets 1 and 0.01 (m/s)^2, and the best Q of 1..60 (oracle)."""
+    rng = np.random.default_rng(seed)
+    n = 1500
+    t = np.arange(n) * DT
+    w = 2 * np.pi / period
+    speed = 0.7 + 0.3 * np.sin(w * t)
+    x = 0.7 * t + 0.3 / w * (1 - np.cos(w * t))
+    x = x + gauss_markov(n, DT, sigma_gm, tau, rng) + rng.normal(0, sigma_white, n)
+
+    def rmse(Q):
+        return float(np.sqrt(np.mean((velocity_series(x, DT, Q)[200:] - speed[200:]) ** 2)))
+
+    q_mse, _ = auto_queue_size(x, DT, criterion="mse", reference="newest", max_queue=60)
+    best = min(rmse(Q) for Q in range(1, 61))
+    total = np.hypot(sigma_white, sigma_gm)
+    alg1 = [rmse(queue_size(total, DT, target)) for target in (1.0, 0.01)]
+    return rmse(q_mse), alg1, best
+
+
+@pytest.mark.parametrize(
+    "sigma_white, sigma_gm, tau, period",
+    [(0.1, 1.1, 300.0, 20.0), (0.05, 1.37, 100.0, 20.0), (0.1, 1.1, 300.0, 8.0)],
+)
+def test_mse_criterion_beats_algorithm_1_on_total_std(sigma_white, sigma_gm, tau, period):
+    """Gauss-Markov + white error at 5 Hz, speed 0.7 +- 0.3 m/s, scored at the newest sample.
+
+    The least-predicted-MSE queue needs no target. Against Algorithm 1 fed with the total std:
+    a lower speed RMSE than at the target 0.01 (m/s)^2 for every seed (there the long queue
+    lags); at the thesis's target 1 (m/s)^2 Algorithm 1 happens to land near the optimum on
+    these tracks, and the criterion is within 10 % of it. Against the oracle (best Q of
+    1..60): within 20 % for every seed and 12 % on the mean."""
+    ratios = []
+    for seed in range(3):
+        own, alg1, best = _mse_vs_algorithm_1(
+            seed, sigma_white=sigma_white, sigma_gm=sigma_gm, tau=tau, period=period
+        )
+        assert own < 0.85 * alg1[1]
+        assert own <= 1.10 * alg1[0]
+        assert own <= 1.20 * best
+        ratios.append(own / best)
+    assert np.mean(ratios) <= 1.12
+
+
+def test_mse_criterion_bad_input():
+    x = 0.5 * np.arange(200) * DT + np.random.default_rng(0).normal(0, 0.1, 200)
+    with pytest.raises(ValueError, match="criterion"):
+        auto_queue_size(x, DT, criterion="rmse")
+    with pytest.raises(ValueError, match="reference"):
+        auto_queue_size(x, DT, criterion="mse", reference="middle")
+    with pytest.raises(ValueError, match="max_queue"):
+        auto_queue_size(x, DT, criterion="mse", max_queue=0)
+    with pytest.raises(ValueError, match="max_queue"):
+        auto_queue_size(x, DT, criterion="mse", max_queue=199)
+    with pytest.raises(ValueError, match="degree"):
+        estimate_position_noise(x, DT, degree=7)
+    with pytest.raises(ValueError, match="weights"):
+        PositionNoise(0.1, 0.0, 0.1, DT, 0, 12).filter_variance([1.0, 1.0])
+    from energy_model.noise import derivative_weights, motion_power, predicted_velocity_mse
+
+    with pytest.raises(ValueError, match="derivative_weights"):
+        derivative_weights(3, 3)
+    with pytest.raises(ValueError, match="window"):
+        motion_power(x, DT, 3, PositionNoise(0.1, 0.0, 0.1, DT, 0, 12))
+    with pytest.raises(ValueError, match="queue_sizes"):
+        predicted_velocity_mse(x, DT, [0, 3])
+
+
+@pytest.mark.parametrize("Q", [1, 4, 9])
+def test_filter_variance_matches_velocity_variance(Q):
+    from energy_model.velocity import optimal_weights
+
+    noise = PositionNoise(0.2, 0.03, 1.0, DT, 0, 12)
+    assert_allclose(
+        noise.filter_variance(optimal_weights(Q)) / DT**2, noise.velocity_variance(Q), rtol=1e-12
+    )
+    # and the random-walk part against Monte Carlo of a pure random walk
+    rng = np.random.default_rng(Q)
+    rw = np.cumsum(rng.normal(0, np.sqrt(0.03 * DT), (4000, 200)), axis=1)
+    w = optimal_weights(Q)[::-1]
+    realised = np.var(rw[:, 100 : 101 + Q] @ w)
+    assert_allclose(realised, PositionNoise(0.0, 0.03, 1.0, DT, 0, 12).filter_variance(w), rtol=0.1)

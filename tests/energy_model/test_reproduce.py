@@ -99,6 +99,22 @@ def test_queue_study_auto_beats_total_std(rep):
     assert q["auto"]["speed_rmse_mps"] < q["total_std"]["speed_rmse_mps"]
     t = q["target_velocity_variance"]
     assert 0.5 * t < q["auto"]["noise_variance_mps2"] < 2 * t
+    # the least-MSE criterion (no target) also beats the total-std queue, and nothing beats
+    # the oracle Q; the variance and MSE choices both land near it
+    assert q["auto_mse"]["speed_rmse_mps"] < 0.75 * q["total_std"]["speed_rmse_mps"]
+    best = q["best"]["speed_rmse_mps"]
+    for name in ("auto", "auto_mse", "total_std"):
+        assert q[name]["speed_rmse_mps"] >= best
+    assert q["auto_mse"]["speed_rmse_mps"] < 1.25 * best
+
+
+def test_fit_note_is_honest(rep):
+    """The full fit either succeeds or the note says why it failed and what was fixed."""
+    note = rep[0].tables["5.2"]["fit"]
+    if rep[0].tables["5.2"]["Km"] == TABLE_FIT_KM:
+        assert "full fit failed" in note and "not identifiable" in note
+    else:
+        assert note.startswith("Km, Kv, Kt per terrain fitted")
 
 
 def test_figures_and_json_written(rep):
