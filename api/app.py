@@ -165,6 +165,15 @@ def _install_error_handlers(app: FastAPI) -> None:
 # --------------------------------------------------------------------------------------------
 # body size limit
 # --------------------------------------------------------------------------------------------
+async def _send_json(send, status: int, obj, close: bool = False) -> None:
+    body = json.dumps(obj).encode()
+    headers = [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]
+    if close:
+        headers.append((b"connection", b"close"))
+    await send({"type": "http.response.start", "status": status, "headers": headers})
+    await send({"type": "http.response.body", "body": body})
+
+
 class _BodyLimit:
     """ASGI middleware: 413 for a body over ``max_bytes`` (declared or streamed)."""
 
@@ -182,33 +191,16 @@ class _BodyLimit:
                 except ValueError:
                     declared = -1
                 if declared > self.max_bytes:
-                    body = json.dumps(
-                        {
-                            "detail": [
-                                {
-                                    "loc": ["body"],
-                                    "msg": f"request body of {declared} bytes exceeds the limit"
-                                    f" of {self.max_bytes} bytes",
-                                    "type": "too_large",
-                                }
-                            ]
-                        }
-                    ).encode()
-                    await send(
-                        {
-                            "type": "http.response.start",
-                            "status": 413,
-                            "headers": [
-                                (b"content-type", b"application/json"),
-                                (b"content-length", str(len(body)).encode()),
-                                (b"connection", b"close"),
-                            ],
-                        }
+                    msg = (
+                        f"request body of {declared} bytes exceeds the limit"
+                        f" of {self.max_bytes} bytes"
                     )
-                    await send({"type": "http.response.body", "body": body})
+                    detail = [{"loc": ["body"], "msg": msg, "type": "too_large"}]
+                    await _send_json(send, 413, {"detail": detail}, close=True)
                     return
         received = 0
         limit = self.max_bytes
+        started = False
 
         async def limited_receive():
             nonlocal received
@@ -219,7 +211,75 @@ class _BodyLimit:
                     raise _TooLarge(f"request body exceeds the limit of {limit} bytes")
             return message
 
-        await self.app(scope, limited_receive, send)
+        async def tracked_send(message):
+            nonlocal started
+            if message["type"] == "http.response.start":
+                started = True
+            await send(message)
+
+        try:
+            await self.app(scope, limited_receive, tracked_send)
+        except _TooLarge as exc:  # raised outside FastAPI's handlers (e.g. the fast path)
+            if started:
+                raise
+            await _send_json(send, 413, {"detail": exc.detail})
+
+
+class _RoutesFastPath:
+    """ASGI shortcut for the hot request, ``POST /v1/routes`` against a stored network.
+
+    The body is validated with the same :class:`api.schemas.RouteRequest` and answered by the
+    same :meth:`_Service.plan_route` as the FastAPI route, without FastAPI's routing,
+    dependency and exception layers (they cost more than a typical search). Anything else,
+    and every request that fails here for whatever reason, goes to the FastAPI app with the
+    body replayed, so errors and their bodies are the app's.
+    """
+
+    def __init__(self, app, service: _Service):
+        self.app = app
+        self.service = service
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] != "http" or scope["path"] != "/v1/routes" or scope["method"] != "POST":
+            return await self.app(scope, receive, send)
+        chunks = []
+        while True:
+            message = await receive()
+            if message["type"] != "http.request":
+                return  # client went away
+            chunks.append(message.get("body", b""))
+            if not message.get("more_body", False):
+                break
+        body = b"".join(chunks)
+        payload = None
+        try:
+            req = s.RouteRequest.model_validate_json(body)
+            if req.network_id is not None:
+                payload = self.service.plan_route(req)
+        except Exception:
+            payload = None  # the app gives the proper error
+        if payload is None:
+            replayed = False
+
+            async def replay():
+                nonlocal replayed
+                if not replayed:
+                    replayed = True
+                    return {"type": "http.request", "body": body, "more_body": False}
+                return await receive()
+
+            return await self.app(scope, replay, send)
+        await send(
+            {
+                "type": "http.response.start",
+                "status": 200,
+                "headers": [
+                    (b"content-type", b"application/json"),
+                    (b"content-length", str(len(payload)).encode()),
+                ],
+            }
+        )
+        await send({"type": "http.response.body", "body": payload})
 
 
 # --------------------------------------------------------------------------------------------
@@ -274,6 +334,7 @@ class _Service:
         self.max_trace_points = int(max_trace_points)
         self.networks = _RevisionCache(cache_size)
         self.observations = _RevisionCache(cache_size)
+        self.vehicles = _RevisionCache(256)
 
     # -- networks ------------------------------------------------------------------------
     def network(self, network_id: str, loc):
@@ -310,12 +371,51 @@ class _Service:
 
     # -- vehicles ------------------------------------------------------------------------
     def vehicle(self, vehicle: Vehicle | None, vehicle_id: str | None) -> Vehicle:
+        """The inline vehicle, or the stored one (404 if absent), parsed once per revision."""
         if vehicle is not None:
             return vehicle
-        doc = self.store.get(VEHICLE, vehicle_id)
-        if doc is None:
-            raise _not_found("vehicle", vehicle_id, ("body", "vehicle_id"))
-        return Vehicle.model_validate_json(doc.body)
+        loc = ("body", "vehicle_id")
+        rev = self.store.revision(VEHICLE, vehicle_id)
+        if rev is None:
+            raise _not_found("vehicle", vehicle_id, loc)
+
+        def load():
+            doc = self.store.get(VEHICLE, vehicle_id)
+            if doc is None:
+                raise _not_found("vehicle", vehicle_id, loc)
+            return Vehicle.model_validate_json(doc.body)
+
+        return self.vehicles.get(vehicle_id, rev, load)
+
+    # -- routes --------------------------------------------------------------------------
+    def plan_route(self, req: s.RouteRequest) -> bytes:
+        """Answer a route request as JSON bytes (raises the planner's and HTTP errors)."""
+        import planner
+        from planner.models import Query as PlannerQuery
+
+        vehicle = self.vehicle(req.vehicle, req.vehicle_id)
+        battery = req.battery if req.battery is not None else vehicle.battery
+        network = observations = None
+        if req.network_id is not None:
+            network = self.network(req.network_id, ("body", "network_id"))
+            observations = self.observation_store(req.network_id)
+        query = PlannerQuery.model_construct(
+            network=req.network,
+            vehicle=vehicle,
+            battery=battery,
+            origin=req.origin,
+            destination=req.destination,
+            objective=req.objective,
+            payload_kg=req.payload_kg,
+        )
+        try:
+            if observations is not None:
+                answer = planner.plan(query, network, observations=observations)
+            else:
+                answer = planner.plan(query, network)
+        except RouteInfeasible as exc:
+            answer = Answer(feasible=False, reason=exc.reason)
+        return answer.model_dump_json().encode()
 
     # -- auth ----------------------------------------------------------------------------
     def authorised(self, request: Request) -> bool:
@@ -571,7 +671,8 @@ def create_app(
         separate_input_output_schemas=False,
     )
     app.state.service = service
-    app.add_middleware(_BodyLimit, max_bytes=max_body_bytes)
+    app.add_middleware(_RoutesFastPath, service=service)
+    app.add_middleware(_BodyLimit, max_bytes=max_body_bytes)  # outermost
     _install_error_handlers(app)
 
     # -- health ------------------------------------------------------------------------------
@@ -592,38 +693,21 @@ def create_app(
         tags=["routes"],
         summary="Plan a battery-feasible route",
     )
-    def post_route(req: s.RouteRequest):
+    async def post_route(req: s.RouteRequest):
         """The planner's query and answer; network and vehicle inline or by stored id.
 
         The battery is the query's, else the vehicle's own. Observations recorded on a stored
         network (``POST /v1/networks/{id}/observations``) are used for its edges.
         """
-        import planner
-        from planner.models import Query as PlannerQuery
-
-        vehicle = service.vehicle(req.vehicle, req.vehicle_id)
-        battery = req.battery if req.battery is not None else vehicle.battery
-        network = observations = None
-        if req.network_id is not None:
-            network = service.network(req.network_id, ("body", "network_id"))
-            observations = service.observation_store(req.network_id)
-        query = PlannerQuery.model_construct(
-            network=req.network,
-            vehicle=vehicle,
-            battery=battery,
-            origin=req.origin,
-            destination=req.destination,
-            objective=req.objective,
-            payload_kg=req.payload_kg,
-        )
-        try:
-            if observations is not None:
-                answer = planner.plan(query, network, observations=observations)
-            else:
-                answer = planner.plan(query, network)
-        except RouteInfeasible as exc:
-            answer = Answer(feasible=False, reason=exc.reason)
-        return _json_response(answer.model_dump_json())
+        # A stored network is loaded and indexed already: the search runs inline (a thread
+        # hop costs more than a typical search, and the GIL-bound search gains nothing from
+        # a thread; use more workers for parallelism). An inline network is parsed and
+        # indexed off the event loop.
+        if req.network is not None:
+            payload = await run_in_threadpool(service.plan_route, req)
+        else:
+            payload = service.plan_route(req)
+        return _json_response(payload)
 
     # -- networks ----------------------------------------------------------------------------
     @app.put(

@@ -680,3 +680,19 @@ def test_observation_errors(client):
     )
     assert r.status_code == 422 and locs(r)[0][:3] == ["body", "traces", 1]
     assert client.get("/v1/networks/line/observations").json()["version"] == 0  # all or nothing
+
+
+def test_oversized_route_request_is_413():
+    """The fast path of POST /v1/routes reads the body itself: the limit still holds."""
+    with TestClient(create_app(None, max_body_bytes=200)) as c:
+        big = _route(network_id="n", vehicle_id="v", origin="A" * 300)
+
+        def chunks():
+            data = json.dumps(big).encode()
+            yield data[:150]
+            yield data[150:]
+
+        r = c.post("/v1/routes", content=chunks(), headers={"content-type": "application/json"})
+        assert r.status_code == 413 and errors_of(r)[0]["type"] == "too_large"
+        r = c.post("/v1/routes", json=big)
+        assert r.status_code == 413

@@ -1,0 +1,274 @@
+#!/usr/bin/env python3
+"""``POST /v1/routes`` over loopback HTTP against a stored grid network, beside the library call.
+
+    python benchmarks/api_routes.py [--n 50] [--queries 300] [--concurrency 8] [--json]
+
+Steps, all in one run:
+
+1. write the standard N x N benchmark grid with ``grid_network.py`` (``--grid-script``; default
+   ``../shared/bench/grid_network.py`` next to the project) and take its query set (origin /
+   destination pairs from ``random.Random(7)``) and reference vehicle;
+2. the library: ``planner.plan(query, network)`` with a network preloaded by
+   ``planner.load_network(path)``, sequentially, per query [ms];
+3. the service: ``evplan serve`` (uvicorn, uvloop/httptools when installed) in a subprocess on
+   127.0.0.1 with a fresh SQLite file; the network is stored once with ``PUT
+   /v1/networks/grid`` and the vehicle with ``PUT /v1/vehicles/ref``; every request is
+   ``{"network_id": "grid", "vehicle_id": "ref", "origin", "destination", "objective"}``;
+4. a load generator (asyncio, keep-alive connections, pre-encoded requests) sends the same
+   queries with ``--concurrency`` requests in flight, then one at a time.
+
+Figures: requests per second, p50/p99 latency [ms] at the given concurrency and at
+concurrency 1, and the library's p50/p99. The HTTP overhead at p50 is
+``(p50_http - p50_library) / p50_library`` at concurrency 1 (the same request stream, one at
+a time); at concurrency 8 the per-request cost ``1 / rps`` is compared with the library's mean
+time per call (latency there is mostly queueing behind the other requests in flight, which
+the library call alone never sees).
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import importlib.util
+import json
+import os
+import signal
+import socket
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+DEFAULT_GRID = ROOT.parent / "shared" / "bench" / "grid_network.py"
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _load_grid_module(path: Path):
+    spec = importlib.util.spec_from_file_location("grid_network", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _pct(values, q) -> float:
+    return float(np.percentile(np.asarray(values) * 1e3, q))
+
+
+# ---------------------------------------------------------------------------------------------
+# load generator: raw HTTP/1.1 over asyncio streams, keep-alive
+# ---------------------------------------------------------------------------------------------
+def _request_bytes(port: int, path: str, body: bytes, extra_headers: str = "") -> bytes:
+    return (
+        f"POST {path} HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\n"
+        f"Content-Type: application/json\r\nContent-Length: {len(body)}\r\n{extra_headers}\r\n"
+    ).encode() + body
+
+
+async def _read_response(reader) -> tuple[int, bytes]:
+    head = await reader.readuntil(b"\r\n\r\n")
+    lines = head.split(b"\r\n")
+    status = int(lines[0].split()[1])
+    length = 0
+    for line in lines[1:]:
+        if line[:15].lower() == b"content-length:":
+            length = int(line[15:])
+    body = await reader.readexactly(length) if length else b""
+    return status, body
+
+
+async def _load(port: int, requests: list[bytes], concurrency: int) -> tuple[list[float], float]:
+    queue = list(enumerate(requests))
+    queue.reverse()
+    latencies = [0.0] * len(requests)
+    failures = []
+
+    async def worker():
+        reader, writer = await asyncio.open_connection("127.0.0.1", port)
+        try:
+            while queue:
+                i, req = queue.pop()
+                t0 = time.perf_counter()
+                writer.write(req)
+                status, body = await _read_response(reader)
+                latencies[i] = time.perf_counter() - t0
+                if status != 200:
+                    failures.append((status, body[:200]))
+        finally:
+            writer.close()
+
+    t0 = time.perf_counter()
+    await asyncio.gather(*(worker() for _ in range(concurrency)))
+    wall = time.perf_counter() - t0
+    if failures:
+        raise RuntimeError(f"{len(failures)} requests failed, first: {failures[0]}")
+    return latencies, wall
+
+
+def _run_load(port, requests, concurrency):
+    try:
+        import uvloop
+
+        return uvloop.run(_load(port, requests, concurrency))
+    except ImportError:
+        return asyncio.run(_load(port, requests, concurrency))
+
+
+# ---------------------------------------------------------------------------------------------
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--n", type=int, default=50, help="grid size N (default 50)")
+    ap.add_argument("--queries", type=int, default=300, help="queries per pass (default 300)")
+    ap.add_argument("--concurrency", type=int, default=8, help="requests in flight (default 8)")
+    ap.add_argument("--objective", choices=["time", "energy"], default="time")
+    ap.add_argument("--workers", type=int, default=1, help="uvicorn worker processes")
+    ap.add_argument("--grid-script", type=Path, default=DEFAULT_GRID, help="grid_network.py")
+    ap.add_argument("--json", action="store_true", help="print one JSON object")
+    args = ap.parse_args(argv)
+    if not args.grid_script.exists():
+        ap.error(f"--grid-script: not found: {args.grid_script}")
+    if args.queries < 10 or args.concurrency < 1 or args.n < 2:
+        ap.error("--queries >= 10, --concurrency >= 1 and --n >= 2 are needed")
+
+    import planner
+
+    tmp = Path(tempfile.mkdtemp(prefix="evplan-bench-"))
+    grid_path = tmp / f"grid{args.n}.json"
+    subprocess.run(
+        [sys.executable, str(args.grid_script), str(args.n), str(grid_path)],
+        check=True,
+        stdout=subprocess.DEVNULL,
+    )
+    grid = json.loads(grid_path.read_text())
+    vehicle = grid["vehicle"]
+    pairs = _load_grid_module(args.grid_script).queries(args.n, args.queries)
+
+    # -- library: preloaded network, sequential ------------------------------------------------
+    network = planner.load_network(grid_path)
+    queries = [
+        {"vehicle": vehicle, "origin": o, "destination": d, "objective": args.objective}
+        for o, d in pairs
+    ]
+    for q in queries:  # warm-up: compile kernels, fill caches
+        planner.plan(q, network)
+    lib = []
+    answers = []
+    for q in queries:
+        t0 = time.perf_counter()
+        answers.append(planner.plan(q, network))
+        lib.append(time.perf_counter() - t0)
+
+    # -- service -------------------------------------------------------------------------------
+    port = _free_port()
+    env = dict(os.environ)
+    env.pop("EVPLAN_API_KEY", None)
+    cmd = [sys.executable, "-m", "api.cli", "serve", "--port", str(port), "--db", str(tmp / "db")]
+    cmd += ["--workers", str(args.workers), "--log-level", "warning", "--no-access-log"]
+    server = subprocess.Popen(cmd, cwd=ROOT, env=env, start_new_session=True)
+    try:
+        import httpx
+
+        deadline = time.monotonic() + 60
+        while True:
+            try:
+                if httpx.get(f"http://127.0.0.1:{port}/healthz", timeout=1).status_code == 200:
+                    break
+            except httpx.TransportError:
+                pass
+            if server.poll() is not None or time.monotonic() > deadline:
+                raise RuntimeError("the server did not start")
+            time.sleep(0.1)
+        with httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=120) as c:
+            net_doc = {k: grid[k] for k in ("nodes", "edges", "chargers")}
+            r = c.put("/v1/networks/grid", json=net_doc)
+            r.raise_for_status()
+            c.put("/v1/vehicles/ref", json=vehicle).raise_for_status()
+        bodies = [
+            json.dumps(
+                {
+                    "network_id": "grid",
+                    "vehicle_id": "ref",
+                    "origin": o,
+                    "destination": d,
+                    "objective": args.objective,
+                }  # fmt: skip
+            ).encode()
+            for o, d in pairs
+        ]
+        requests = [_request_bytes(port, "/v1/routes", b) for b in bodies]
+        # warm-up: every worker loads the network, compiles its kernels
+        _run_load(port, requests * max(1, args.workers), args.concurrency)
+        # the answers are the library's
+        with httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=120) as c:
+            for b, a in list(zip(bodies, answers, strict=True))[:20]:
+                got = c.post("/v1/routes", content=b, headers={"content-type": "application/json"})
+                if got.json() != json.loads(a.model_dump_json()):
+                    raise RuntimeError("HTTP answer differs from the library's")
+        conc, wall_c = _run_load(port, requests, args.concurrency)
+        seq, wall_1 = _run_load(port, requests, 1)
+    finally:
+        os.killpg(server.pid, signal.SIGTERM)
+        try:
+            server.wait(20)
+        except subprocess.TimeoutExpired:
+            os.killpg(server.pid, signal.SIGKILL)
+            server.wait(10)
+
+    lib_mean = statistics.fmean(lib)
+    out = {
+        "grid": args.n,
+        "queries": len(pairs),
+        "objective": args.objective,
+        "workers": args.workers,
+        "concurrency": args.concurrency,
+        "library": {"p50_ms": _pct(lib, 50), "p99_ms": _pct(lib, 99), "mean_ms": lib_mean * 1e3},
+        "http": {
+            "rps": len(conc) / wall_c,
+            "p50_ms": _pct(conc, 50),
+            "p99_ms": _pct(conc, 99),
+        },
+        "http_sequential": {
+            "rps": len(seq) / wall_1,
+            "p50_ms": _pct(seq, 50),
+            "p99_ms": _pct(seq, 99),
+        },
+    }
+    lp50 = out["library"]["p50_ms"]
+    out["http_overhead_p50_ms"] = out["http_sequential"]["p50_ms"] - lp50
+    out["http_overhead_p50_pct"] = 100.0 * out["http_overhead_p50_ms"] / lp50
+    per_request_ms = 1e3 / out["http"]["rps"]
+    out["http_per_request_ms_at_concurrency"] = per_request_ms
+    out["http_overhead_per_request_pct_at_concurrency"] = (
+        100.0 * (per_request_ms - lib_mean * 1e3) / (lib_mean * 1e3)
+    )
+    if args.json:
+        print(json.dumps(out))
+    else:
+        print(f"{args.n}x{args.n} grid, {len(pairs)} {args.objective} queries, "
+              f"{args.workers} worker(s)")  # fmt: skip
+        print(f"library call      p50 {lp50:8.3f} ms  p99 {out['library']['p99_ms']:8.3f} ms"
+              f"  mean {lib_mean * 1e3:.3f} ms")  # fmt: skip
+        h, s = out["http"], out["http_sequential"]
+        print(f"HTTP c={args.concurrency:<3d}        p50 {h['p50_ms']:8.3f} ms  p99 "
+              f"{h['p99_ms']:8.3f} ms  {h['rps']:8.0f} req/s")  # fmt: skip
+        print(f"HTTP c=1          p50 {s['p50_ms']:8.3f} ms  p99 {s['p99_ms']:8.3f} ms"
+              f"  {s['rps']:8.0f} req/s")  # fmt: skip
+        print(f"HTTP overhead at p50 (c=1): {out['http_overhead_p50_ms']:.3f} ms = "
+              f"{out['http_overhead_p50_pct']:.0f} % of the library call")  # fmt: skip
+        print(f"per request at c={args.concurrency}: {per_request_ms:.3f} ms vs library mean "
+              f"{lib_mean * 1e3:.3f} ms: "
+              f"{out['http_overhead_per_request_pct_at_concurrency']:.0f} % overhead")  # fmt: skip
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
