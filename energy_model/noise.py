@@ -347,10 +347,15 @@ def derivative_weights(window: int, order: int, degree: int = 3) -> np.ndarray:
 
 def _windowed(x: np.ndarray, w: np.ndarray) -> np.ndarray:
     """``w @ x[k : k + len(w)]`` for every ``k``, per column: shape ``(n - len(w) + 1, d)``."""
+    from scipy.signal import oaconvolve
+
     m = w.size
     out = np.empty((x.shape[0] - m + 1, x.shape[1]))
     for j in range(x.shape[1]):
-        out[:, j] = np.convolve(x[:, j], w[::-1], mode="valid")
+        if m <= 32:
+            out[:, j] = np.convolve(x[:, j], w[::-1], mode="valid")
+        else:  # overlap-add FFT: O(n log m) for the long windows of long queues
+            out[:, j] = oaconvolve(x[:, j], w[::-1], mode="valid")
     return out
 
 
