@@ -240,8 +240,6 @@ class _RoutesFastPath:
         self.service = service
 
     async def __call__(self, scope, receive, send):
-        if scope["type"] != "http" or scope["path"] != "/v1/routes" or scope["method"] != "POST":
-            return await self.app(scope, receive, send)
         chunks = []
         while True:
             message = await receive()
@@ -280,6 +278,22 @@ class _RoutesFastPath:
             }
         )
         await send({"type": "http.response.body", "body": payload})
+
+
+class _EvplanAPI(FastAPI):
+    """FastAPI with the route-request shortcut in front of its middleware stack."""
+
+    fast_routes = None
+
+    async def __call__(self, scope, receive, send):
+        if (
+            self.fast_routes is not None
+            and scope["type"] == "http"
+            and scope["path"] == "/v1/routes"
+            and scope["method"] == "POST"
+        ):
+            return await self.fast_routes(scope, receive, send)
+        return await super().__call__(scope, receive, send)
 
 
 # --------------------------------------------------------------------------------------------
@@ -657,7 +671,7 @@ def create_app(
 
     store = Store(db_path)
     service = _Service(store, api_key, max_trace_points, network_cache_size)
-    app = FastAPI(
+    app = _EvplanAPI(
         title="evplan",
         version=API_VERSION,
         description=(
@@ -671,8 +685,13 @@ def create_app(
         separate_input_output_schemas=False,
     )
     app.state.service = service
-    app.add_middleware(_RoutesFastPath, service=service)
-    app.add_middleware(_BodyLimit, max_bytes=max_body_bytes)  # outermost
+    app.add_middleware(_BodyLimit, max_bytes=max_body_bytes)
+
+    async def full_app(scope, receive, send):
+        await FastAPI.__call__(app, scope, receive, send)
+
+    # POST /v1/routes skips FastAPI's layers; it falls back to them for every error.
+    app.fast_routes = _BodyLimit(_RoutesFastPath(full_app, service), max_body_bytes)
     _install_error_handlers(app)
 
     # -- health ------------------------------------------------------------------------------

@@ -67,6 +67,10 @@ def _pct(values, q) -> float:
 # ---------------------------------------------------------------------------------------------
 # load generator: raw HTTP/1.1 over asyncio streams, keep-alive
 # ---------------------------------------------------------------------------------------------
+def _get_bytes(port: int, path: str) -> bytes:
+    return f"GET {path} HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\n\r\n".encode()
+
+
 def _request_bytes(port: int, path: str, body: bytes, extra_headers: str = "") -> bytes:
     return (
         f"POST {path} HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\n"
@@ -132,12 +136,13 @@ def main(argv=None) -> int:
     ap.add_argument("--objective", choices=["time", "energy"], default="time")
     ap.add_argument("--workers", type=int, default=1, help="uvicorn worker processes")
     ap.add_argument("--grid-script", type=Path, default=DEFAULT_GRID, help="grid_network.py")
+    ap.add_argument("--repeat", type=int, default=3, help="interleaved passes; medians reported")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     args = ap.parse_args(argv)
     if not args.grid_script.exists():
         ap.error(f"--grid-script: not found: {args.grid_script}")
-    if args.queries < 10 or args.concurrency < 1 or args.n < 2:
-        ap.error("--queries >= 10, --concurrency >= 1 and --n >= 2 are needed")
+    if args.queries < 10 or args.concurrency < 1 or args.n < 2 or args.repeat < 1:
+        ap.error("--queries >= 10, --concurrency >= 1, --n >= 2 and --repeat >= 1 are needed")
 
     import planner
 
@@ -158,14 +163,15 @@ def main(argv=None) -> int:
         {"vehicle": vehicle, "origin": o, "destination": d, "objective": args.objective}
         for o, d in pairs
     ]
-    for q in queries:  # warm-up: compile kernels, fill caches
-        planner.plan(q, network)
-    lib = []
-    answers = []
-    for q in queries:
-        t0 = time.perf_counter()
-        answers.append(planner.plan(q, network))
-        lib.append(time.perf_counter() - t0)
+    answers = [planner.plan(q, network) for q in queries]  # warm-up: compile, fill caches
+
+    def library_pass():
+        lat = []
+        for q in queries:
+            t0 = time.perf_counter()
+            planner.plan(q, network)
+            lat.append(time.perf_counter() - t0)
+        return lat
 
     # -- service -------------------------------------------------------------------------------
     port = _free_port()
@@ -213,8 +219,14 @@ def main(argv=None) -> int:
                 got = c.post("/v1/routes", content=b, headers={"content-type": "application/json"})
                 if got.json() != json.loads(a.model_dump_json()):
                     raise RuntimeError("HTTP answer differs from the library's")
-        conc, wall_c = _run_load(port, requests, args.concurrency)
-        seq, wall_1 = _run_load(port, requests, 1)
+        # passes interleaved, so that load from elsewhere on the machine hits all alike
+        passes = []
+        for _ in range(args.repeat):
+            lib = library_pass()
+            conc, wall_c = _run_load(port, requests, args.concurrency)
+            seq, wall_1 = _run_load(port, requests, 1)
+            passes.append((lib, conc, wall_c, seq, wall_1))
+        health, _ = _run_load(port, [_get_bytes(port, "/healthz")] * len(requests), 1)
     finally:
         os.killpg(server.pid, signal.SIGTERM)
         try:
@@ -223,25 +235,34 @@ def main(argv=None) -> int:
             os.killpg(server.pid, signal.SIGKILL)
             server.wait(10)
 
-    lib_mean = statistics.fmean(lib)
+    def med(fn):
+        return statistics.median(fn(*p) for p in passes)
+
+    lib_mean = med(lambda lib, *_: statistics.fmean(lib))
     out = {
         "grid": args.n,
         "queries": len(pairs),
         "objective": args.objective,
         "workers": args.workers,
         "concurrency": args.concurrency,
-        "library": {"p50_ms": _pct(lib, 50), "p99_ms": _pct(lib, 99), "mean_ms": lib_mean * 1e3},
+        "repeat": args.repeat,
+        "library": {
+            "p50_ms": med(lambda lib, *_: _pct(lib, 50)),
+            "p99_ms": med(lambda lib, *_: _pct(lib, 99)),
+            "mean_ms": lib_mean * 1e3,
+        },
         "http": {
-            "rps": len(conc) / wall_c,
-            "p50_ms": _pct(conc, 50),
-            "p99_ms": _pct(conc, 99),
+            "rps": med(lambda lib, conc, wall_c, *_: len(conc) / wall_c),
+            "p50_ms": med(lambda lib, conc, *_: _pct(conc, 50)),
+            "p99_ms": med(lambda lib, conc, *_: _pct(conc, 99)),
         },
         "http_sequential": {
-            "rps": len(seq) / wall_1,
-            "p50_ms": _pct(seq, 50),
-            "p99_ms": _pct(seq, 99),
+            "rps": med(lambda lib, conc, wall_c, seq, wall_1: len(seq) / wall_1),
+            "p50_ms": med(lambda lib, conc, wall_c, seq, wall_1: _pct(seq, 50)),
+            "p99_ms": med(lambda lib, conc, wall_c, seq, wall_1: _pct(seq, 99)),
         },
     }
+    out["healthz_sequential_p50_ms"] = _pct(health, 50)
     lp50 = out["library"]["p50_ms"]
     out["http_overhead_p50_ms"] = out["http_sequential"]["p50_ms"] - lp50
     out["http_overhead_p50_pct"] = 100.0 * out["http_overhead_p50_ms"] / lp50
@@ -254,7 +275,7 @@ def main(argv=None) -> int:
         print(json.dumps(out))
     else:
         print(f"{args.n}x{args.n} grid, {len(pairs)} {args.objective} queries, "
-              f"{args.workers} worker(s)")  # fmt: skip
+              f"{args.workers} worker(s), medians of {args.repeat} passes")  # fmt: skip
         print(f"library call      p50 {lp50:8.3f} ms  p99 {out['library']['p99_ms']:8.3f} ms"
               f"  mean {lib_mean * 1e3:.3f} ms")  # fmt: skip
         h, s = out["http"], out["http_sequential"]
@@ -262,6 +283,8 @@ def main(argv=None) -> int:
               f"{h['p99_ms']:8.3f} ms  {h['rps']:8.0f} req/s")  # fmt: skip
         print(f"HTTP c=1          p50 {s['p50_ms']:8.3f} ms  p99 {s['p99_ms']:8.3f} ms"
               f"  {s['rps']:8.0f} req/s")  # fmt: skip
+        print(f"GET /healthz c=1  p50 {out['healthz_sequential_p50_ms']:8.3f} ms "
+              "(the round trip of the smallest request)")  # fmt: skip
         print(f"HTTP overhead at p50 (c=1): {out['http_overhead_p50_ms']:.3f} ms = "
               f"{out['http_overhead_p50_pct']:.0f} % of the library call")  # fmt: skip
         print(f"per request at c={args.concurrency}: {per_request_ms:.3f} ms vs library mean "
