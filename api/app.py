@@ -983,17 +983,36 @@ def create_app(
         (``store_as``; a write, so it needs the API key when one is configured)."""
         if req.store_as is not None:
             service.require_key(request)
-        from energy_model.identification import identify_parameters
+        if req.series is not None:
+            out, fitted = _calibrate_series(req, service)
+        else:
+            from energy_model.identification import identify_parameters
 
-        speeds = [t.mean_speed_mps for t in req.trials]
-        powers = [t.mean_power_w for t in req.trials]
-        terrains = [t.terrain for t in req.trials]
-        with _numeric_failures(("body", "trials")):
-            fit = identify_parameters(speeds, powers, terrains)
-        out = _calibration_out(fit, len(req.trials))
+            speeds = [t.mean_speed_mps for t in req.trials]
+            powers = [t.mean_power_w for t in req.trials]
+            terrains = [t.terrain for t in req.trials]
+            with _numeric_failures(("body", "trials")):
+                fit = identify_parameters(speeds, powers, terrains)
+            out = _calibration_out(fit, len(req.trials))
+            fitted = {"Km": out["Km"], "Kv": out["Kv"], "Kt": out["Kt"]}
         if req.vehicle is not None:
             base = req.vehicle.model_dump()
-            vehicle = Vehicle(**base, Km=out["Km"], Kv=out["Kv"], Kt=out["Kt"])
+            for key in ("drivetrain_efficiency", "regen_efficiency", "auxiliary_power_w"):
+                if key in fitted:
+                    base.pop(key)
+            try:
+                vehicle = Vehicle(**base, **fitted)
+            except ValidationError as exc:
+                raise RequestValidationError(
+                    [
+                        {
+                            "loc": ["body"],
+                            "msg": "the calibrated parameters do not make a valid vehicle: "
+                            + "; ".join(f"{e['loc'][0]}: {e['msg']}" for e in exc.errors()),
+                            "type": "value_error",
+                        }
+                    ]
+                ) from exc
             out["vehicle"] = vehicle.model_dump()
             if req.store_as is not None:
                 doc = store.put(
@@ -1037,6 +1056,50 @@ def _observation_kwargs(o) -> dict:
     return {k: d[k] for k in keys if k in d}
 
 
+def _calibrate_series(req: s.CalibrationRequest, service: _Service) -> tuple[dict, dict]:
+    """Fit the extended model to recorded drives (``energy_model.calibration.calibrate``)."""
+    from energy_model.calibration import calibrate
+
+    for i, tr in enumerate(req.series):
+        service.check_points(len(tr.time_s), ("body", "series", i))
+    traces = [_trace(tr) for tr in req.series]
+    with _numeric_failures(("body", "series")):
+        try:
+            res = calibrate(traces, mass_kg=req.vehicle.mass_kg, speed_source="gnss")
+        except (ValueError, KeyError) as exc:
+            msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else str(exc)
+            raise RequestValidationError(
+                [{"loc": ["body", "series"], "msg": str(msg), "type": "value_error"}]
+            ) from exc
+    terrain = req.terrain
+    params = {str(k): _finite(v) for k, v in res.parameters.items()}
+    ci = {}
+    for name, pair in res.ci95.items():
+        key = f"Kt[{terrain}]" if name == "Kt" else str(name)
+        ci[key] = [_finite(p) for p in pair]
+    model = res.vehicle
+    fitted = {"Km": float(model.Km), "Kv": float(model.Kv), "Kt": {terrain: float(model.Kt)}}
+    for key in ("drivetrain_efficiency", "regen_efficiency", "auxiliary_power_w"):
+        if key in res.parameters:
+            fitted[key] = float(getattr(model, key))
+    out = {
+        "Km": fitted["Km"],
+        "Kv": fitted["Kv"],
+        "Kt": fitted["Kt"],
+        "confidence_intervals": ci,
+        "residuals_w": [],
+        "trials": len(traces),
+        "vehicle": None,
+        "vehicle_id": None,
+        "version": None,
+        "method": "series",
+        "parameters": params,
+        "identifiability": {str(k): str(v) for k, v in res.identifiability.items()},
+        "residual_rms_w": _finite(res.residual_rms_w),
+    }
+    return out, fitted
+
+
 def _calibration_out(fit, n_trials: int) -> dict:
     import numpy as np
 
@@ -1059,6 +1122,8 @@ def _calibration_out(fit, n_trials: int) -> dict:
         "confidence_intervals": ci,
         "residuals_w": _series(np.asarray(residuals, dtype=float).ravel()),
         "trials": n_trials,
+        "method": "means",
+        "residual_rms_w": _finite(getattr(fit, "rmse_w", None)),
         "vehicle": None,
         "vehicle_id": None,
         "version": None,

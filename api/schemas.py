@@ -287,18 +287,38 @@ class VehicleBase(_Request):
 
 
 class CalibrationRequest(_Request):
-    """Trials -> Km, Kv and Kt per terrain (Eq. 3.2) by non-linear least squares."""
+    """Trials with electrical monitoring -> vehicle parameters with confidence intervals.
 
-    trials: list[CalibrationTrial] = Field(min_length=3, max_length=10000)
+    Either ``trials``: per-trial means, fitted to Eq. 3.2 (shared ``Km``, ``Kv``, a ``Kt`` per
+    terrain) by non-linear least squares; or ``series``: recorded drives with a ``power_w``
+    channel, fitted to the extended model (acceleration, grade, regeneration, auxiliary load)
+    with speed from the positions; ``vehicle.mass_kg`` is then required (mass is not
+    identifiable apart from the drivetrain efficiency) and ``terrain`` labels the one ``Kt``.
+    """
+
+    trials: list[CalibrationTrial] | None = Field(None, min_length=3, max_length=10000)
+    series: list[TraceIn] | None = Field(None, min_length=1, max_length=50)
+    terrain: str = Field(
+        "road", min_length=1, max_length=100, description="Terrain label of Kt with series"
+    )
     store_as: DocId | None = Field(None, description="Store the result as this vehicle id")
     vehicle: VehicleBase | None = Field(
-        None, description="Mass, efficiencies etc. of the vehicle; required with store_as"
+        None,
+        description="Mass, efficiencies etc. of the vehicle; required with store_as or series",
     )
 
     @model_validator(mode="after")
-    def _store_needs_vehicle(self):
+    def _consistent(self):
+        if (self.trials is None) == (self.series is None):
+            raise ValueError("give exactly one of trials and series")
         if self.store_as is not None and self.vehicle is None:
             raise ValueError("store_as needs vehicle (mass_kg, drivetrain_efficiency, ...)")
+        if self.series is not None:
+            if self.vehicle is None:
+                raise ValueError("series needs vehicle (at least mass_kg)")
+            for i, tr in enumerate(self.series):
+                if tr.power_w is None:
+                    raise ValueError(f"series[{i}] has no power_w: the fit needs measured power")
         return self
 
 
@@ -309,7 +329,17 @@ class CalibrationResponse(BaseModel):
     confidence_intervals: dict[str, list[float | None]] = Field(
         description='95 % intervals [low, high] by parameter ("Km", "Kv", "Kt[terrain]")'
     )
-    residuals_w: list[float | None] = Field(description="Fit residual per trial [W]")
+    residuals_w: list[float | None] = Field(
+        description="Fit residual per trial [W] (empty with series)"
+    )
+    method: Literal["means", "series"] = Field("means", description="Which data were fitted")
+    parameters: dict[str, float | None] | None = Field(
+        None, description="With series: every fitted parameter, in model units"
+    )
+    identifiability: dict[str, str] | None = Field(
+        None, description="With series: what each parameter can and cannot be told apart from"
+    )
+    residual_rms_w: float | None = Field(None, description="RMS of model minus measured power [W]")
     trials: int
     vehicle: Vehicle | None = Field(None, description="The calibrated vehicle, if a base was given")
     vehicle_id: str | None = None

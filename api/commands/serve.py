@@ -16,7 +16,7 @@ $EVPLAN_API_KEY) every write needs the header "X-API-Key: KEY".
 
 examples:
   evplan serve --db evplan.sqlite
-  evplan serve --host 0.0.0.0 --port 8080 --db /var/lib/evplan.sqlite --api-key s3cret
+  evplan serve --host 0.0.0.0 --port 8080 --db data/evplan.sqlite --api-key s3cret
 """
 
 

@@ -696,3 +696,76 @@ def test_oversized_route_request_is_413():
         assert r.status_code == 413 and errors_of(r)[0]["type"] == "too_large"
         r = c.post("/v1/routes", json=big)
         assert r.status_code == 413
+
+
+def _monitored_drives():
+    """Three 1 Hz drives with speed swings and measured battery power of a known vehicle."""
+    from energy_model.extended import VehicleModel, battery_power
+
+    truth = VehicleModel(
+        Km=6.6e-4, Kv=0.8, Kt=436.0, mass_kg=2000.0, drivetrain_efficiency=0.9,
+        regen_efficiency=0.6, auxiliary_power_w=400.0,
+    )  # fmt: skip
+    rng = np.random.default_rng(0)
+    drives = []
+    for v0 in (4.0, 7.0, 10.0):
+        t = np.arange(0.0, 300.0)
+        v = v0 + 1.5 * np.sin(t / 20.0)
+        north = np.cumsum(v)
+        p = battery_power(truth, v, np.gradient(v, t), 0.0) + rng.normal(0, 50, t.size)
+        drives.append(
+            {
+                "time_s": t.tolist(),
+                "lat_deg": (-23.0 + np.degrees(north / R_EARTH)).tolist(),
+                "lon_deg": [120.0] * t.size,
+                "power_w": p.tolist(),
+            }
+        )
+    return drives
+
+
+def test_calibration_from_series_equals_library_and_stores(client):
+    from energy_model.calibration import calibrate
+    from energy_model.trace import Trace
+
+    drives = _monitored_drives()
+    body = {
+        "series": drives,
+        "terrain": "haul_road",
+        "vehicle": {"mass_kg": 2000.0, "drivetrain_efficiency": 0.9, "name": "ute"},
+        "store_as": "ute-cal",
+    }
+    r = client.post("/v1/calibrations", json=body)
+    assert r.status_code == 200, r.text
+    out = r.json()
+    traces = [
+        Trace(d["time_s"], d["lat_deg"], d["lon_deg"], channels={"power_w": d["power_w"]})
+        for d in drives
+    ]
+    lib = calibrate(traces, mass_kg=2000.0, speed_source="gnss")
+    assert out["method"] == "series" and out["trials"] == 3
+    np.testing.assert_allclose(out["Km"], lib.vehicle.Km, rtol=1e-9)
+    np.testing.assert_allclose(out["Kt"]["haul_road"], lib.vehicle.Kt, rtol=1e-9)
+    for name, value in lib.parameters.items():
+        np.testing.assert_allclose(out["parameters"][name], value, rtol=1e-9)
+        key = "Kt[haul_road]" if name == "Kt" else name
+        lo, hi = out["confidence_intervals"][key]
+        assert lo <= value <= hi
+    assert "not identifiable" in out["identifiability"]["mass_kg"]
+    stored = client.get("/v1/vehicles/ute-cal").json()["vehicle"]
+    assert stored["Kt"] == {"haul_road": out["Kt"]["haul_road"]}
+    np.testing.assert_allclose(stored["drivetrain_efficiency"], lib.vehicle.drivetrain_efficiency)
+    np.testing.assert_allclose(stored["auxiliary_power_w"], lib.vehicle.auxiliary_power_w)
+
+
+def test_bad_series_calibrations(client):
+    drives = _monitored_drives()
+    r = client.post("/v1/calibrations", json={"series": drives})
+    assert r.status_code == 422 and "series needs vehicle" in errors_of(r)[0]["msg"]
+    no_power = [{k: v for k, v in d.items() if k != "power_w"} for d in drives]
+    base = {"mass_kg": 2000.0, "drivetrain_efficiency": 0.9}
+    r = client.post("/v1/calibrations", json={"series": no_power, "vehicle": base})
+    assert r.status_code == 422 and "series[0] has no power_w" in errors_of(r)[0]["msg"]
+    both = {"series": drives, "trials": calibration_request()["trials"], "vehicle": base}
+    r = client.post("/v1/calibrations", json=both)
+    assert r.status_code == 422 and "exactly one of trials and series" in errors_of(r)[0]["msg"]
