@@ -351,9 +351,10 @@ class _Service:
         self.vehicles = _RevisionCache(256)
 
     # -- networks ------------------------------------------------------------------------
-    def network(self, network_id: str, loc):
+    def network(self, network_id: str, loc, rev: int | None = -1):
         """The loaded network of a stored id (404 if absent), parsed at most once."""
-        rev = self.store.revision(NETWORK, network_id)
+        if rev == -1:
+            rev = self.store.revision(NETWORK, network_id)
         if rev is None:
             raise _not_found("network", network_id, loc)
 
@@ -367,9 +368,10 @@ class _Service:
 
         return self.networks.get(network_id, rev, load)
 
-    def observation_store(self, network_id: str):
+    def observation_store(self, network_id: str, rev: int | None = -1):
         """The stored ObservationStore of a network, or ``None`` when nothing was observed."""
-        rev = self.store.revision(OBSERVATIONS, network_id)
+        if rev == -1:
+            rev = self.store.revision(OBSERVATIONS, network_id)
         if rev is None:
             return None
 
@@ -384,12 +386,15 @@ class _Service:
         return self.observations.get(network_id, rev, load)
 
     # -- vehicles ------------------------------------------------------------------------
-    def vehicle(self, vehicle: Vehicle | None, vehicle_id: str | None) -> Vehicle:
+    def vehicle(
+        self, vehicle: Vehicle | None, vehicle_id: str | None, rev: int | None = -1
+    ) -> Vehicle:
         """The inline vehicle, or the stored one (404 if absent), parsed once per revision."""
         if vehicle is not None:
             return vehicle
         loc = ("body", "vehicle_id")
-        rev = self.store.revision(VEHICLE, vehicle_id)
+        if rev == -1:
+            rev = self.store.revision(VEHICLE, vehicle_id)
         if rev is None:
             raise _not_found("vehicle", vehicle_id, loc)
 
@@ -407,13 +412,20 @@ class _Service:
         import planner
         from planner.models import Query as PlannerQuery
 
-        vehicle = self.vehicle(req.vehicle, req.vehicle_id)
+        keys = []  # every stored revision this request needs, in one query
+        if req.vehicle_id is not None:
+            keys.append((VEHICLE, req.vehicle_id))
+        if req.network_id is not None:
+            keys += [(NETWORK, req.network_id), (OBSERVATIONS, req.network_id)]
+        revs = self.store.revisions(keys)
+        vehicle = self.vehicle(req.vehicle, req.vehicle_id, revs.get((VEHICLE, req.vehicle_id)))
         battery = req.battery if req.battery is not None else vehicle.battery
         network = observations = None
         if req.network_id is not None:
-            network = self.network(req.network_id, ("body", "network_id"))
-            observations = self.observation_store(req.network_id)
-        query = PlannerQuery.model_construct(
+            nid = req.network_id
+            network = self.network(nid, ("body", "network_id"), revs.get((NETWORK, nid)))
+            observations = self.observation_store(nid, revs.get((OBSERVATIONS, nid)))
+        query = PlannerQuery(
             network=req.network,
             vehicle=vehicle,
             battery=battery,

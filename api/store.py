@@ -293,6 +293,16 @@ class Store:
         )
         return rows[0][0] if rows else None
 
+    def revisions(self, keys: list[tuple[str, str]]) -> dict[tuple[str, str], int]:
+        """Revisions of several documents in one query: ``{(kind, id): revision}`` of those
+        that exist."""
+        if not keys:
+            return {}
+        one = "SELECT kind, id, revision FROM documents WHERE kind = ? AND id = ?"
+        params = tuple(x for key in keys for x in key)  # point lookups on the primary key
+        rows = self._read(" UNION ALL ".join([one] * len(keys)), params)
+        return {(r[0], r[1]): r[2] for r in rows}
+
     def delete(self, kind: str, doc_id: str) -> bool:
         """Delete a document; ``True`` if it existed."""
 

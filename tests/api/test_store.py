@@ -163,3 +163,12 @@ def test_missing_directory_is_a_clear_error(tmp_path):
 
     with pytest.raises(StoreError, match="directory does not exist"):
         Store(tmp_path / "nope" / "db.sqlite")
+
+
+def test_revisions_in_one_query(store):
+    a = store.put("network", "n", "{}")
+    b = store.put("vehicle", "v", "{}")
+    keys = [("vehicle", "v"), ("network", "n"), ("observations", "n"), ("network", "zz")]
+    assert store.revisions(keys) == {("network", "n"): a.revision, ("vehicle", "v"): b.revision}
+    assert store.revisions([]) == {}
+    assert {k: store.revision(*k) for k in keys[:2]} == store.revisions(keys[:2])
