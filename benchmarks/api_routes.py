@@ -17,6 +17,9 @@ Steps, all in one run:
 4. a load generator (asyncio, keep-alive connections, pre-encoded requests) sends the same
    queries with ``--concurrency`` requests in flight, then one at a time.
 
+5. for scale, the same requests one at a time to a constant-answer ASGI app on the same
+   uvicorn setup (the floor of any Python ASGI service here, client included).
+
 Figures: requests per second, p50/p99 latency [ms] at the given concurrency and at
 concurrency 1, and the library's p50/p99. The HTTP overhead at p50 is
 ``(p50_http - p50_library) / p50_library`` at concurrency 1 (the same request stream, one at
@@ -45,6 +48,44 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_GRID = ROOT.parent / "shared" / "bench" / "grid_network.py"
+
+
+async def floor_app(scope, receive, send):
+    """The least an ASGI app can do: read the body, answer a constant (the HTTP floor)."""
+    if scope["type"] != "http":
+        return
+    while (await receive()).get("more_body"):
+        pass
+    body = b'{"feasible": true}'
+    headers = [(b"content-type", b"application/json"), (b"content-length", b"%d" % len(body))]
+    await send({"type": "http.response.start", "status": 200, "headers": headers})
+    await send({"type": "http.response.body", "body": body})
+
+
+def _start(cmd, cwd, env, port):
+    proc = subprocess.Popen(cmd, cwd=cwd, env=env, start_new_session=True)
+    deadline = time.monotonic() + 60
+    while True:
+        try:
+            with socket.create_connection(("127.0.0.1", port), timeout=1):
+                return proc
+        except OSError:
+            pass
+        if proc.poll() is not None or time.monotonic() > deadline:
+            _stop(proc)
+            raise RuntimeError(f"server did not start: {' '.join(cmd)}")
+        time.sleep(0.1)
+
+
+def _stop(proc) -> None:
+    if proc.poll() is not None:
+        return
+    os.killpg(proc.pid, signal.SIGTERM)
+    try:
+        proc.wait(20)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(10)
 
 
 def _free_port() -> int:
@@ -228,12 +269,21 @@ def main(argv=None) -> int:
             passes.append((lib, conc, wall_c, seq, wall_1))
         health, _ = _run_load(port, [_get_bytes(port, "/healthz")] * len(requests), 1)
     finally:
-        os.killpg(server.pid, signal.SIGTERM)
-        try:
-            server.wait(20)
-        except subprocess.TimeoutExpired:
-            os.killpg(server.pid, signal.SIGKILL)
-            server.wait(10)
+        _stop(server)
+    # the floor: the same requests to a constant-answer ASGI app on the same uvicorn setup
+    fport = _free_port()
+    fcmd = [sys.executable, "-m", "uvicorn", "api_routes:floor_app", "--port", str(fport)]
+    fcmd += ["--log-level", "warning", "--no-access-log"]
+    for mod, opt in (("uvloop", "--loop"), ("httptools", "--http")):
+        if importlib.util.find_spec(mod) is not None:
+            fcmd += [opt, mod]
+    floor_server = _start(fcmd, Path(__file__).resolve().parent, env, fport)
+    try:
+        freqs = [_request_bytes(fport, "/v1/routes", b) for b in bodies]
+        _run_load(fport, freqs, 1)
+        floor, _ = _run_load(fport, freqs, 1)
+    finally:
+        _stop(floor_server)
 
     def med(fn):
         return statistics.median(fn(*p) for p in passes)
@@ -263,6 +313,7 @@ def main(argv=None) -> int:
         },
     }
     out["healthz_sequential_p50_ms"] = _pct(health, 50)
+    out["http_floor_sequential_p50_ms"] = _pct(floor, 50)
     lp50 = out["library"]["p50_ms"]
     out["http_overhead_p50_ms"] = out["http_sequential"]["p50_ms"] - lp50
     out["http_overhead_p50_pct"] = 100.0 * out["http_overhead_p50_ms"] / lp50
@@ -285,6 +336,8 @@ def main(argv=None) -> int:
               f"  {s['rps']:8.0f} req/s")  # fmt: skip
         print(f"GET /healthz c=1  p50 {out['healthz_sequential_p50_ms']:8.3f} ms "
               "(the round trip of the smallest request)")  # fmt: skip
+        print(f"HTTP floor c=1    p50 {out['http_floor_sequential_p50_ms']:8.3f} ms "
+              "(constant-answer ASGI app, same server and client)")  # fmt: skip
         print(f"HTTP overhead at p50 (c=1): {out['http_overhead_p50_ms']:.3f} ms = "
               f"{out['http_overhead_p50_pct']:.0f} % of the library call")  # fmt: skip
         print(f"per request at c={args.concurrency}: {per_request_ms:.3f} ms vs library mean "
