@@ -392,9 +392,11 @@ def label_search(
                     if not both_const:
                         fills[nfill] = 0.0
                         nfill += 1
+                    # fill u up to its slack, then defer to w (the plain switch when no
+                    # slack is left)
+                    fills[nfill] = max(r, 0.0)
+                    nfill += 1
                     if r > 1e-12:
-                        fills[nfill] = r
-                        nfill += 1
                         if not both_const:
                             for kk in range(1, curve_splits):
                                 fills[nfill] = r * kk / curve_splits

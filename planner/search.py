@@ -657,9 +657,10 @@ class _Search:
             out.append(switch(t, s, commit(uy)))
             return out
         out.append(rec)  # keep deferring to u, w unused
-        fills = []
+        # "fill u up to its slack, then defer to w" -- with no slack left (SoC at the cap or
+        # above it at the origin) this is the plain switch to w
+        fills = [max(r, 0.0)]
         if r > 1e-12:
-            fills.append(r)
             if not both_constant:
                 for k in range(1, CURVE_SPLITS):
                     fills.append(r * k / CURVE_SPLITS)

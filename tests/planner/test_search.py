@@ -584,3 +584,34 @@ def test_observations_adjust_edge_energies():
     e = edge_energy_wh(net, VEHICLE)
     assert_allclose(ans.energy_wh, e[1] + e[2])
     assert plan(query("a", "b", bat, "energy"), network=net).path == ["a", "b"]  # cache intact
+
+
+@pytest.mark.parametrize("objective", ["time", "energy"])
+def test_slower_charger_after_a_faster_one_without_slack(objective):
+    # starts above soc_max at a fast origin charger: no slack there, the slower charger at v1
+    # must still be usable
+    net = line_net(
+        [0, 0, 0], chargers=[{"node": "v0", "power_w": 50000.0}, {"node": "v1", "power_w": 10000.0}]
+    )
+    e = edge_energy_wh(net, VEHICLE)
+    C = float(e[0] + e[1]) * 0.8
+    bat = {"capacity_wh": C, "soc_initial": 0.98, "soc_min": 0.05, "soc_max": 0.9}
+    ans = plan(query("v0", "v2", bat, objective), network=net)
+    assert ans.feasible, ans.reason
+    (stop,) = ans.charging_stops
+    assert stop.node == "v1"
+    lp = fixed_walk_lp(
+        [0, 1],
+        ["v0", "v1", "v2"],
+        e,
+        edge_time_s(net, VEHICLE),
+        {"v0": 50000.0, "v1": 10000.0},
+        dict(bat, soc_initial=0.98),
+        objective,
+    )
+    # the LP caps the departure at the origin; with no charge there it is the same walk
+    if lp[0]:
+        cost = ans.total_time_s if objective == "time" else ans.energy_wh
+        assert_allclose(cost, lp[1], rtol=1e-9)
+    assert_allclose(ans.soc_final, 0.05, rtol=1e-6)
+    assert plan(query("v0", "v2", bat, objective), network=net, engine="python") == ans
