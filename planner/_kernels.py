@@ -358,6 +358,7 @@ def warm_up() -> None:
     src = np.array([0], dtype=np.int64)
     dst = np.array([1], dtype=np.int64)
     w = np.array([1.0])
+    w.setflags(write=False)  # edge energies and times are passed read-only
     d, nxt, _ = reverse_dijkstra(in_indptr, in_edges, src, w, 1, 2)
     reverse_dijkstra_multi(in_indptr, in_edges, src, w, d, 2)
     reverse_lex_dijkstra(in_indptr, in_edges, src, w, w, 1, 2, 1e-9, -1)

@@ -141,6 +141,11 @@ def _charger_arrays(net: Network, chargers: list, capacity_wh: float):
     return cache[key]
 
 
+def _readonly(a: np.ndarray) -> np.ndarray:
+    a.setflags(write=False)
+    return a
+
+
 def _energy_potential(net: Network, e: np.ndarray):
     """A ``beta`` [Wh/m] with ``e - beta*dz >= 0`` on every edge, or None.
 
@@ -297,7 +302,7 @@ class _Search:
         if beta is not None:
             phi = beta * net.elevation_m
             w1 = self.e - beta * net.dz_m
-            w1 = np.maximum(w1, 0.0)  # rounding only: w1 >= 0 by the choice of beta
+            w1 = _readonly(np.maximum(w1, 0.0))  # rounding only: w1 >= 0 by choice of beta
             d1, d2, nxt = K.reverse_lex_dijkstra(
                 net.in_indptr,
                 net.in_edges,
@@ -842,6 +847,9 @@ def plan(query, network=None, *, observations=None, engine: str = "compiled") ->
             raise NetworkFormatError(
                 "observations: apply() must return one finite energy per edge", field="observations"
             )
+        # read-only like the cached arrays: the compiled kernels keep one signature
+        e = np.array(e, dtype=np.float64, order="C")
+        e.setflags(write=False)
     tau = edge_time_s(net, q.vehicle)
     chargers = _charger_table(net, battery.capacity_wh)
     C = battery.capacity_wh
@@ -966,7 +974,12 @@ def _infeasible_energy(net, e, chargers, battery, o, d, why) -> Answer:
     if need_o == _INF:
         # distinguish topology from energy
         reach = K.reverse_dijkstra(
-            net.in_indptr, net.in_edges, net.edge_source, np.ones(net.n_edges), d, net.n_nodes
+            net.in_indptr,
+            net.in_edges,
+            net.edge_source,
+            _readonly(np.ones(net.n_edges)),
+            d,
+            net.n_nodes,
         )[0]
         if reach[o] == _INF:
             return Answer(
