@@ -12,15 +12,20 @@ Pipeline (:func:`gnss_kinematics`), built for what real loggers do:
    (:func:`energy_model.gnss.geodetic_to_enu`); the cumulative chord length ``s`` between
    fixes is the one-dimensional position (the thesis projects on the direction of motion;
    a real route turns, the path length does not care). Tangential speed and acceleration
-   are its first and second time derivatives, with no centripetal part.
+   are its first and second time derivatives, with no centripetal part. Where the steps are
+   short against the positioning noise (fast sampling, slow motion) a chord's length is
+   biased upwards by the noise across the track (28 % at 1 m steps and 0.5 m noise); then
+   each step is projected on the direction of a secant at least 20 noise stds long
+   (:func:`_fix_distances`, :func:`_secant_span`). On 1 Hz car logs the chords are kept.
 4. **Gaps.** ``s`` is interpolated linearly onto a regular grid of the trace's nominal step:
    a stop (positions held, tiny displacement) gives a near-zero speed, a dropout while moving
    gives the mean speed across it.
-5. **Timing glitches (optional, on by default).** Fix instants jitter inside their 1 s log
-   bins, so a chord sometimes spans 0.3 s or 2 s while its time stamps say 1 s: a spike of
-   the per-step increment ``u = diff(s)``. A Hampel filter replaces increments further than
-   ``glitch_threshold`` scaled MADs (and more than 0.5 m) from the median of the 5 nearest
-   by that median, then all increments are rescaled so the total distance is unchanged.
+5. **Timing glitches (optional; by default on for steps of 1 s or more).** Fix instants
+   jitter inside their 1 s log bins, so a chord sometimes spans 0.3 s or 2 s while its
+   time stamps say 1 s: a spike of the per-step increment ``u = diff(s)``. A Hampel filter
+   replaces increments further than ``glitch_threshold`` scaled MADs (and more than 0.5 m)
+   from the median of the 5 nearest by that median, then all increments are rescaled so the
+   total distance is unchanged.
 6. **Velocity and acceleration** by the optimal backward differences over a queue
    (:func:`energy_model.velocity.velocity_series`, Eq. 3.37, and
    :func:`energy_model.acceleration.acceleration_series`), each referred to its queue
@@ -30,9 +35,15 @@ Pipeline (:func:`gnss_kinematics`), built for what real loggers do:
    elevation integer metres updating every 2-5 s is smoothed over ``grade_window_m``).
 
 :func:`estimate_trip_energy` feeds these into the extended model
-(:func:`energy_model.extended.battery_power`) and integrates: ``E = sum_i P_i dt_i / 3600``
-[Wh], with ``dt_i`` the time to the next sample (the last sample takes the nominal step, so a
-1 Hz binned trip of ``n`` rows lasts ``n`` seconds).
+(:func:`energy_model.extended.battery_power`) and integrates the per-sample power over the
+time the trace covers, ``[t_0, t_end]`` with ``t_end = t_{n-1} + dt_nominal``:
+``E = sum_i P_i dt_i / 3600`` [Wh], ``dt_i`` the time to the next sample and the nominal
+(median) step for the last one (:func:`sample_intervals`; a 1 Hz binned trip of ``n`` rows
+lasts ``n`` seconds, as its measured energy ``sum P_i * 1 s`` does). ``duration_s`` is
+``t_end - t_0 = sum dt_i`` and the average power ``E / duration_s``. Every sample, the first
+and last included, gets the power of an estimate of the motion: before the first and after
+the last queue centre the nearest estimate is held (a trip ending at constant speed keeps
+that speed to its last sample).
 """
 
 from __future__ import annotations
@@ -60,6 +71,8 @@ __all__ = [
     "energy_from_kinematics",
     "gnss_distance_m",
     "as_vehicle_model",
+    "acceleration_variance_target",
+    "sample_intervals",
 ]
 
 METHODS = ("proposed", "two_point", "unbiased", "can_speed")
@@ -132,7 +145,7 @@ class TripEstimate:
     energy_wh : float
         Battery energy over the trip, positive = consumed [Wh].
     average_power_w : float
-        ``energy / duration`` [W].
+        ``energy_wh * 3600 / duration_s`` [W].
     time_s : numpy.ndarray
         Sample times [s].
     speed_mps : numpy.ndarray
@@ -148,7 +161,8 @@ class TripEstimate:
     method : str
         ``proposed``, ``two_point``, ``unbiased`` or ``can_speed``.
     duration_s : float
-        Integration time, ``sum dt_i`` [s].
+        Time covered, ``t_end - t_0 = sum dt_i`` (:func:`sample_intervals`; ``t_{n-1} - t_0``
+        plus the nominal step) [s].
     acceleration_mps2 : numpy.ndarray
         Acceleration used per sample [m/s^2].
     slope_rad : numpy.ndarray
@@ -199,11 +213,73 @@ def _distinct_fixes(trace: Trace) -> np.ndarray:
     return np.flatnonzero(np.r_[True, changed])
 
 
-def _fix_distances(trace: Trace, idx: np.ndarray) -> np.ndarray:
+def _fix_distances(trace: Trace, idx: np.ndarray, span: int = 0) -> np.ndarray:
+    """Cumulative along-track distance of the fixes ``idx`` [m].
+
+    ``span = 0``: chord lengths ``|r_{k+1} - r_k|``. ``span = h >= 1``: each step projected on
+    the direction of the wider secant ``r_{k+1+h} - r_{k-h}`` (indices clipped to the trace),
+    ``ds_k = (r_{k+1} - r_k) . u_k``. A chord's length is biased upwards by the noise across
+    the track (``E|d + e| ~ d + sigma_c^2 / d`` per step, 28 % at 1 m steps and 0.5 m
+    noise); the projection has that noise in first order only (zero mean), and the
+    direction error ``phi`` of a secant of length ``L`` costs ``phi^2/2 ~ sigma^2/L^2``.
+    """
     from .gnss import geodetic_to_enu
 
     east, north, _ = geodetic_to_enu(trace.lat_deg[idx], trace.lon_deg[idx])
-    return np.r_[0.0, np.cumsum(np.hypot(np.diff(east), np.diff(north)))]
+    de, dn = np.diff(east), np.diff(north)
+    if span <= 0 or idx.size < 3:
+        return np.r_[0.0, np.cumsum(np.hypot(de, dn))]
+    k = np.arange(idx.size - 1)
+    hi = np.minimum(k + 1 + span, idx.size - 1)
+    lo = np.maximum(k - span, 0)
+    ue, un = east[hi] - east[lo], north[hi] - north[lo]
+    norm = np.hypot(ue, un)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        proj = np.where(norm > 0, (de * ue + dn * un) / norm, 0.0)
+    # No clipping at zero: a negative projected step is along-track noise, and rectifying it
+    # would bias the distance upwards again.
+    return np.r_[0.0, np.cumsum(proj)]
+
+
+# The secant used for the direction of motion must be this many times longer than the
+# positioning noise (direction error ~ sigma/L, length bias ~ (sigma/L)^2 < 0.25 %).
+_SECANT_OVER_NOISE = 20.0
+_MAX_SECANT_SPAN = 25
+
+
+def _secant_span(trace: Trace, idx: np.ndarray, dt: float) -> int:
+    """Half-width ``h`` of the secant giving the direction of motion (see :func:`_fix_distances`).
+
+    0 (plain chords) when the median moving chord is at least ``_SECANT_OVER_NOISE`` times
+    the white noise of the planar fixes (:func:`energy_model.noise.estimate_position_noise`,
+    quadratic local fits, east and north pooled); otherwise the smallest ``h`` whose median
+    secant over ``2h + 1`` steps is that long (at most ``_MAX_SECANT_SPAN``).
+    """
+    from .gnss import geodetic_to_enu
+    from .noise import estimate_position_noise
+
+    if idx.size < 15:
+        return 0
+    east, north, _ = geodetic_to_enu(trace.lat_deg[idx], trace.lon_deg[idx])
+    xy = np.column_stack([east, north])
+    try:
+        sigma = estimate_position_noise(xy, dt, max_window=min(12, idx.size // 3), degree=2)
+    except ValueError:
+        return 0
+    need = _SECANT_OVER_NOISE * sigma.sigma_white_m
+    chords = np.hypot(np.diff(east), np.diff(north))
+    moving = chords > 0
+    if not moving.any() or np.median(chords[moving]) >= need:
+        return 0
+    for h in range(1, _MAX_SECANT_SPAN + 1):
+        if 2 * h + 2 > idx.size:
+            return h - 1
+        sec = np.hypot(
+            east[2 * h + 1 :] - east[: -2 * h - 1], north[2 * h + 1 :] - north[: -2 * h - 1]
+        )
+        if np.median(sec[sec > 0]) >= need if np.any(sec > 0) else False:
+            return h
+    return _MAX_SECANT_SPAN
 
 
 def gnss_distance_m(trace: Trace) -> float:
@@ -271,7 +347,7 @@ def gnss_kinematics(
     Q: int | None = None,
     acceleration_Q=None,
     gnss_lag_s: float = 0.0,
-    repair_glitches: bool = True,
+    repair_glitches: bool | None = None,
     glitch_threshold: float = 3.0,
     grade_window_m: float = 100.0,
     target_velocity_variance: float = 1.0,
@@ -294,8 +370,13 @@ def gnss_kinematics(
         estimated speed: ``Qa1`` below ``v1`` [m/s], ``Qa2`` from ``v1`` to ``v2``, and so on.
     gnss_lag_s : float
         Latency of the positions: fix ``k`` is placed at ``time_s[k] - gnss_lag_s`` [s].
-    repair_glitches : bool
-        Apply the timing-glitch filter (module docstring, step 5).
+    repair_glitches : bool, optional
+        Apply the timing-glitch filter (module docstring, step 5). Default: on for traces
+        logged at 1 s steps or slower (where fix instants jitter inside their log bins), off
+        for faster sampling, whose increments are dominated by white noise: there the
+        5-sample Hampel test flags ordinary noise (6 % of the increments at 5 Hz and 0.5 m),
+        and replacing one increment of a white error by the local median turns it into a
+        lasting offset (acceleration noise five times the white prediction).
     glitch_threshold : float
         Hampel threshold in scaled MADs [-] (> 0).
     grade_window_m : float
@@ -304,8 +385,11 @@ def gnss_kinematics(
         Target of the automatic queue choice [(m/s)^2].
     target_acceleration_variance : float, optional
         With ``acceleration_Q`` omitted: choose the smallest acceleration queue whose
-        predicted variance under the estimated noise (white + random walk, see
-        :func:`_acceleration_sigma`) is at most this [(m/s^2)^2]. Omitted: ``max(Q, 2)``.
+        predicted variance under the estimated noise (white + random walk from cubic local
+        fits, see :func:`_acceleration_sigma`) is at most this, searched up to 30 s (the
+        least-variance queue when none reaches it) [(m/s^2)^2]. Omitted: ``max(Q, 2)``
+        (:func:`estimate_trip_energy` sets it from the vehicle, see
+        :func:`acceleration_variance_target`).
 
     Returns
     -------
@@ -346,7 +430,8 @@ def gnss_kinematics(
             t, zeros, zeros, zeros.copy(), zeros.copy(), Q or 1, Qa or 2, nan, nan, nan,
             int(idx.size), 0,
         )  # fmt: skip
-    s_fix = _fix_distances(trace, idx)
+    span = _secant_span(trace, idx, dt)
+    s_fix = _fix_distances(trace, idx, span)
     t_fix = t[idx] - lag
     m = int(np.floor((t_fix[-1] - t_fix[0]) / dt)) + 1
     grid = t_fix[0] + dt * np.arange(m)
@@ -354,6 +439,8 @@ def gnss_kinematics(
         raise ValueError(f"trace spans too short a time ({t_fix[-1] - t_fix[0]:.3g} s) to estimate")
     s_grid = np.interp(grid, t_fix, s_fix)
     n_glitch = 0
+    if repair_glitches is None:
+        repair_glitches = dt >= 1.0 - 1e-6
     if repair_glitches:
         u, n_glitch = _hampel_increments(np.diff(s_grid), thr)
         s_grid = np.r_[0.0, np.cumsum(u)]
@@ -368,19 +455,39 @@ def gnss_kinematics(
                 "target_acceleration_variance must be positive, got "
                 f"{target_acceleration_variance!r}"
             )
-        Qa = 2
-        while Qa < m - 1 and _acceleration_sigma(noise, Qa, dt) ** 2 > target_a:
-            Qa += 1
+        # Noise from cubic local fits: straight-line fits over 12 s of a 1 Hz car trace read
+        # the vehicle's own acceleration as about 1 m of noise (cubic: 0.1-0.2 m), which
+        # would make the queue needlessly long; on white noise both agree.
+        try:
+            noise_a = estimate_position_noise(s_grid, dt, max_window=min(12, m - 1), degree=3)
+        except ValueError:
+            noise_a = noise
+        Qa = _queue_for_acceleration_variance(noise_a, dt, target_a, m)
     Qa = max(Q, 2) if Qa is None else Qa
     v = velocity_series(s_grid, dt, Q)
-    # Refer each estimate to its queue centre, then sample at the trace times. Outside the
-    # span of the fixes the vehicle stands (held position before the first / after the last).
-    speed = np.maximum(np.interp(t, grid - Q * dt / 2.0, v, left=0.0, right=0.0), 0.0)
+    # Refer each estimate to its queue centre (sample i >= q: t_i - q dt/2; the shorter head
+    # queues i < q: t_i - i dt/2), then sample at the trace times. Between the first and last
+    # fix, times before the first centre take the first estimate and times after the last
+    # centre the last one (the estimates nearest in time: the end of a trip at constant speed
+    # keeps that speed). Outside the span of the fixes the vehicle stands (held position
+    # before the first / after the last fix).
+    inside = (t >= t_fix[0] - 1e-9) & (t <= t_fix[-1] + 1e-9)
+
+    def at_trace(series, q, first):
+        i = np.arange(first, m)
+        centres = grid[i] - np.minimum(i, q) * dt / 2.0
+        vals = series[first:]
+        return np.where(inside, np.interp(t, centres, vals, left=vals[0], right=vals[-1]), 0.0)
+
+    # velocity sample 0 repeats sample 1, acceleration samples 0 and 1 repeat sample 2
+    # The head samples (shorter queues, far larger variance: the second difference at 5 Hz and
+    # 0.5 m noise has a 30 m/s^2 std) are not used: the first full queue's estimate is held
+    # back to the first fix.
+    speed = np.maximum(at_trace(v, Q, Q), 0.0)
 
     def acc_at_trace(q):
         q = min(q, m - 1)
-        a = acceleration_series(s_grid, dt, q)
-        return np.interp(t, grid - q * dt / 2.0, a, left=0.0, right=0.0)
+        return at_trace(acceleration_series(s_grid, dt, q), q, q)
 
     if schedule is None:
         Qa = min(Qa, m - 1)
@@ -396,7 +503,8 @@ def gnss_kinematics(
                 acc[band] = acc_at_trace(q)[band]
             lower = upper
         Qa = min(max(q for _, q in schedule), m - 1)
-    dist = np.interp(t, grid, s_grid)
+    # Projected steps may be slightly negative (noise); distance for the grade is monotone.
+    dist = np.maximum.accumulate(np.interp(t, grid, s_grid))
     slope = _grade(trace, dist, grade_window_m)
     sigma_v = float(np.sqrt(noise.velocity_variance(Q)))
     # Acceleration noise: white part only. Over the short windows of a 1 Hz car trace the
@@ -417,6 +525,76 @@ def gnss_kinematics(
         n_fixes=int(idx.size),
         n_glitches=n_glitch,
     )
+
+
+# Longest automatic acceleration queue [s]: beyond this the estimate averages over whole
+# manoeuvres.
+_MAX_ACCELERATION_WINDOW_S = 30.0
+
+
+def _queue_for_acceleration_variance(noise, dt: float, target: float, m: int) -> int:
+    """Smallest acceleration queue whose predicted variance is at most ``target``.
+
+    The variance (white + random walk, :func:`_acceleration_sigma`) falls with the queue
+    for white noise but rises again for a random walk; the queue is searched from 2 up to
+    ``min(m - 1, 30 s / dt)`` samples and, when no queue reaches the target, the one of least
+    predicted variance is taken [-].
+    """
+    top = max(2, min(m - 1, int(np.ceil(_MAX_ACCELERATION_WINDOW_S / dt))))
+    best, best_var = 2, np.inf
+    for q in range(2, top + 1):
+        var = _acceleration_sigma(noise, q, dt) ** 2
+        if var <= target:
+            return q
+        if var < best_var:
+            best, best_var = q, var
+    return best
+
+
+def acceleration_variance_target(vehicle, speed_mps: float, rel_bias: float = 0.01) -> float:
+    """Acceleration-error variance whose power bias stays below ``rel_bias`` of cruise power.
+
+    An acceleration error ``e`` (std ``sigma_a``) adds ``M e`` to the drive force,
+    ``M = k_r m / eta``, and ``M v e`` plus ``Km (M e)^2`` to the electrical power. The square
+    biases the power by ``A sigma_a^2``, ``A = Km M^2``; the regeneration split
+    (``regen_efficiency < 1`` on negative power) does not let the linear part cancel either:
+    at worst (mean power near zero) it biases by ``B sigma_a``,
+    ``B = (1 - regen_efficiency) M v / sqrt(2 pi)`` (the mean of ``max(-x, 0)`` for
+    ``x ~ N(0, s^2)`` is ``s / sqrt(2 pi)``). The target is the ``sigma_a^2`` solving
+    ``A sigma_a^2 + B sigma_a = rel_bias * P_battery(v)`` at steady speed ``v``.
+
+    Parameters
+    ----------
+    vehicle : VehicleModel or dict
+        The vehicle.
+    speed_mps : float
+        Typical speed of the trip [m/s] (> 0).
+    rel_bias : float
+        Admitted bias as a fraction of the steady battery power [-] (> 0).
+
+    Returns
+    -------
+    float
+        Target variance of the acceleration estimate [(m/s^2)^2].
+    """
+    model = as_vehicle_model(vehicle)
+    v = float(speed_mps)
+    if not np.isfinite(v) or v <= 0:
+        raise ValueError(f"speed_mps must be positive [m/s], got {speed_mps!r}")
+    eps = float(rel_bias)
+    if not np.isfinite(eps) or eps <= 0:
+        raise ValueError(f"rel_bias must be positive, got {rel_bias!r}")
+    M = model.rotating_mass_factor * model.mass_kg / model.drivetrain_efficiency
+    A = model.Km * M * M
+    B = max(0.0, 1.0 - model.regen_efficiency) * M * v / np.sqrt(2.0 * np.pi)
+    budget = eps * abs(float(battery_power(model, v)))
+    if A > 0:
+        sigma = (-B + np.sqrt(B * B + 4.0 * A * budget)) / (2.0 * A)
+    elif B > 0:
+        sigma = budget / B
+    else:
+        return float("inf")
+    return float(max(sigma, 1e-6) ** 2)
 
 
 def _acceleration_sigma(noise, Qa: int, dt: float, white_only: bool = False) -> float:
@@ -449,7 +627,7 @@ def can_kinematics(trace: Trace, *, grade_window_m: float = 100.0) -> GnssKinema
     if not np.all(np.isfinite(v)) or np.any(v < 0):
         raise ValueError("channel 'speed_mps' must be finite and non-negative")
     t = trace.time_s
-    steps = _steps(t)
+    steps = sample_intervals(t)
     a = np.gradient(v, t)
     dist = np.cumsum(v * steps) - 0.5 * v * steps
     slope = _grade(trace, dist, grade_window_m)
@@ -457,8 +635,24 @@ def can_kinematics(trace: Trace, *, grade_window_m: float = 100.0) -> GnssKinema
     return GnssKinematics(t, dist, v, a, slope, 0, 0, nan, nan, nan, 0, 0)
 
 
-def _steps(t: np.ndarray) -> np.ndarray:
+def sample_intervals(time_s) -> np.ndarray:
+    """The interval each sample stands for: ``dt_i = t_{i+1} - t_i``, the last one the nominal
+    (median) step [s].
+
+    A trace of ``n`` samples covers ``[t_0, t_end]``, ``t_end = t_{n-1} + dt_nominal``: each
+    row holds for its interval, as a logger's row does for the bin it averages (MOTIVES
+    power and speed are 1 s bin means, and the data set's energy is ``sum P_i * 1 s``). The
+    trip energy is the integral of the per-sample power over ``[t_0, t_end]``,
+    ``E = sum_i P_i dt_i``, its duration ``sum_i dt_i = t_end - t_0``, and the average power
+    ``E / (t_end - t_0)``. Used for the estimated and the measured energy alike.
+    """
+    t = np.asarray(time_s, dtype=float)
+    if t.ndim != 1 or t.size < 2:
+        raise ValueError("time_s must be a 1-D array of at least 2 times [s]")
     return np.r_[np.diff(t), _nominal_step(t)]
+
+
+_steps = sample_intervals
 
 
 def estimate_trip_energy(
@@ -469,7 +663,7 @@ def estimate_trip_energy(
     Q: int | None = None,
     acceleration_Q=None,
     gnss_lag_s: float = 0.0,
-    repair_glitches: bool = True,
+    repair_glitches: bool | None = None,
     glitch_threshold: float = 3.0,
     grade_window_m: float = 100.0,
     target_velocity_variance: float = 1.0,
@@ -514,6 +708,13 @@ def estimate_trip_energy(
             if Q not in (None, 1):
                 raise ValueError(f"method 'two_point' uses Q = 1; got Q={Q!r}")
             Q, acceleration_Q = 1, 2
+        elif acceleration_Q is None and target_acceleration_variance is None:
+            # Generic default: the acceleration queue bounds the power bias of the
+            # acceleration noise at 1 % of the steady power at the trip's mean speed.
+            span = float(trace.time_s[-1] - trace.time_s[0])
+            dist = gnss_distance_m(trace)
+            if span > 0 and dist > 0:
+                target_acceleration_variance = acceleration_variance_target(model, dist / span)
         kin = gnss_kinematics(
             trace,
             Q=Q,
@@ -561,7 +762,7 @@ def energy_from_kinematics(kin: GnssKinematics, vehicle, method: str = "proposed
     else:
         power = battery_power(model, kin.speed_mps, kin.acceleration_mps2, kin.slope_rad)
     power = np.asarray(power, dtype=float)
-    steps = _steps(kin.time_s)
+    steps = sample_intervals(kin.time_s)
     duration = float(steps.sum())
     energy_wh = float(np.dot(power, steps) / 3600.0)
     if not np.isfinite(energy_wh):

@@ -76,6 +76,7 @@ def test_synthetic_trip_energy(seed, method):
     est = estimate_trip_energy(trace, CAR, method=method)
     assert accuracy_pct(est.energy_wh, truth) > 98.0
     assert_allclose(est.distance_m, dist, rtol=5e-3)
+    assert est.duration_s == len(trace)  # 1 Hz: t[-1] - t[0] + 1 s
     assert_allclose(est.average_power_w, est.energy_wh * 3600.0 / len(trace), rtol=1e-12)
     assert est.method == method
     assert est.power_w.shape == trace.time_s.shape
@@ -265,9 +266,129 @@ def test_acceleration_queue_from_variance_target():
         trace.time_s,
         k.distance_m,
     )
-    noise = estimate_position_noise(grid_s, 1.0, max_window=12)
+    noise = estimate_position_noise(grid_s, 1.0, max_window=12, degree=3)
     assert _acceleration_sigma(noise, k.acceleration_Q, 1.0) ** 2 <= 0.05 * 1.05
     if k.acceleration_Q > 2:
         assert _acceleration_sigma(noise, k.acceleration_Q - 1, 1.0) ** 2 > 0.05 * 0.95
     with pytest.raises(ValueError, match="target_acceleration_variance"):
         gnss_kinematics(trace, target_acceleration_variance=-1.0)
+
+
+# ------------------------------------------------------- estimator against the true motion
+
+HEAVY = VehicleModel(
+    Km=5.0e-4,
+    Kv=0.40,
+    Kt=300.0,
+    mass_kg=2000.0,
+    drivetrain_efficiency=0.9,
+    regen_efficiency=0.7,
+    auxiliary_power_w=500.0,
+)
+
+
+def _motion(profile, t):
+    """True along-track distance [m], speed [m/s] and acceleration [m/s^2] at times ``t``."""
+    if profile == "constant":
+        return 5.0 * t, np.full_like(t, 5.0), np.zeros_like(t)
+    # accelerating from 4 m/s at 0.05 m/s^2 (4 -> 19 m/s over 300 s)
+    return 4.0 * t + 0.025 * t * t, 4.0 + 0.05 * t, np.full_like(t, 0.05)
+
+
+def _true_energy_wh(profile, t0, t1):
+    """Exact energy of the true motion through the vehicle model over [t0, t1] [Wh]
+    (fine trapezoid at 100 Hz, independent of the estimator's sampling)."""
+    tf = np.linspace(t0, t1, int((t1 - t0) * 100) + 1)
+    _, v, a = _motion(profile, tf)
+    return float(np.trapezoid(battery_power(HEAVY, v, a), tf) / 3600.0)
+
+
+def _noisy_trace(profile, rate_hz, noise, seed, duration_s=300.0):
+    from energy_model.simulation import gauss_markov
+
+    rng = np.random.default_rng(seed)
+    dt = 1.0 / rate_hz
+    t = np.arange(int(round(duration_s / dt))) * dt
+    s, _, _ = _motion(profile, t)
+    heading = np.deg2rad(30.0)
+    if noise == "white":
+        err = 0.5 * rng.standard_normal((2, t.size))
+    else:  # Gauss-Markov, 2 m std and 30 s correlation time, plus 0.3 m white
+        err = np.array([gauss_markov(t.size, dt, 2.0, 30.0, rng) for _ in range(2)])
+        err += 0.3 * rng.standard_normal((2, t.size))
+    east = s * np.cos(heading) + err[0]
+    north = s * np.sin(heading) + err[1]
+    lat, lon, _ = enu_to_geodetic(east, north, origin=ORIGIN)
+    return Trace(t, lat, lon)
+
+
+@pytest.mark.parametrize("method", ["proposed", "unbiased"])
+@pytest.mark.parametrize("noise", ["white", "gauss_markov"])
+@pytest.mark.parametrize("rate_hz", [1.0, 5.0])
+@pytest.mark.parametrize("profile", ["constant", "accelerating"])
+def test_energy_against_true_motion(profile, rate_hz, noise, method):
+    """Noisy positions of a 2 t vehicle: the default queues keep the acceleration noise out
+    of the energy (the regeneration asymmetry does not let it cancel), and the chord-length
+    bias of cross-track noise out of the distance."""
+    trace = _noisy_trace(profile, rate_hz, noise, seed=int(rate_hz) + 7 * (noise == "white"))
+    dt = 1.0 / rate_hz
+    t_end = trace.time_s[-1] + dt
+    truth = _true_energy_wh(profile, trace.time_s[0], t_end)
+    est = estimate_trip_energy(trace, HEAVY, method=method)
+    # The slow Gauss-Markov error is real apparent motion to any estimator (2 m over 30 s
+    # moves the speed by ~0.1 m/s): a looser bound there (worst of 10 seeds: 96.7 %).
+    floor = 98.0 if noise == "white" else 96.0
+    assert accuracy_pct(est.energy_wh, truth) > floor, (est.energy_wh, truth)
+    s_true = _motion(profile, trace.time_s[-1:])[0][0]
+    assert_allclose(est.distance_m, s_true, rtol=0.01)
+    assert_allclose(est.duration_s, t_end - trace.time_s[0], rtol=1e-12)
+    assert_allclose(est.average_power_w, est.energy_wh * 3600.0 / est.duration_s, rtol=1e-12)
+
+
+def test_acceleration_variance_target_bounds_the_bias():
+    """The target solves A s^2 + B s = 1 % of the steady power; Monte Carlo of the power
+    bias under that acceleration noise, at zero mean electrical power (the worst case of the
+    regeneration split), stays at the budget."""
+    from energy_model.trip_energy import acceleration_variance_target
+
+    v = 5.0
+    var = acceleration_variance_target(HEAVY, v)
+    rng = np.random.default_rng(0)
+    e = np.sqrt(var) * rng.standard_normal(400_000)
+    # acceleration offset a0 that makes the mean electrical power zero at speed v
+    M = HEAVY.mass_kg / HEAVY.drivetrain_efficiency
+    f0 = HEAVY.Kv * v * v + HEAVY.Kt
+    a0 = -f0 / M  # drive force zero: electrical power zero
+    bias = np.mean(battery_power(HEAVY, v, a0 + e)) - battery_power(HEAVY, v, a0)
+    budget = 0.01 * battery_power(HEAVY, v)
+    assert_allclose(bias, budget, rtol=0.05)
+    with pytest.raises(ValueError, match="speed_mps"):
+        acceleration_variance_target(HEAVY, 0.0)
+
+
+@pytest.mark.parametrize("rate_hz", [1.0, 5.0])
+def test_constant_speed_end_samples_keep_the_power(rate_hz):
+    """No noise, constant speed: every sample, the first and the last included, has the
+    steady power (the last one used to drop to the standstill power), and the energy is that
+    power times the covered time t[-1] - t[0] + dt."""
+    dt = 1.0 / rate_hz
+    t = np.arange(int(300 * rate_hz)) * dt
+    lat, lon, _ = enu_to_geodetic(5.0 * t, np.zeros_like(t), origin=ORIGIN)
+    est = estimate_trip_energy(Trace(t, lat, lon), HEAVY, Q=3, acceleration_Q=3)
+    steady = battery_power(HEAVY, 5.0)
+    assert_allclose(est.power_w, steady, rtol=1e-6)
+    assert_allclose(est.duration_s, t[-1] - t[0] + dt, rtol=1e-12)
+    assert_allclose(est.energy_wh, steady * (t[-1] - t[0] + dt) / 3600.0, rtol=1e-6)
+    assert_allclose(est.average_power_w, steady, rtol=1e-6)
+
+
+def test_sample_intervals_cover_the_trace():
+    from energy_model.trip_energy import sample_intervals
+
+    rng = np.random.default_rng(3)
+    t = np.cumsum(rng.uniform(0.5, 1.5, 50))
+    w = sample_intervals(t)
+    assert_allclose(w[:-1], np.diff(t), rtol=1e-12)
+    assert_allclose(w.sum(), t[-1] - t[0] + np.median(np.diff(t)), rtol=1e-12)
+    with pytest.raises(ValueError, match="time_s"):
+        sample_intervals([1.0])
