@@ -19,21 +19,59 @@ The model sees the vehicle only through these combinations:
   ``mass/eta`` (times ``rotating_mass_factor`` for inertia): **only the ratio is
   identifiable**. ``mass_kg`` is therefore fixed (1919 kg for the MOTIVES car, from its
   dynamometer settings) and ``drivetrain_efficiency`` is the fitted ratio given that mass;
-  any error in the assumed mass moves into the efficiency.
+  any error in the assumed mass moves into the efficiency (an assumed mass above
+  ``true mass / true eta`` drives it to its bound 1, which is then flagged).
+* Bounds: efficiencies in (0, 1], ``Km``, ``Kv``, ``Kt`` and ``auxiliary_power_w`` >= 0 (a
+  vehicle that returns more energy than it takes, or a negative load, is not a vehicle;
+  without the bounds short noisy drives fitted ``regen_efficiency`` 1.3).
 * ``rotating_mass_factor`` is confounded with ``drivetrain_efficiency`` through the inertia
   term and separable only by the (weak) grade term: fixed at 1 unless asked for; then the
-  fitted efficiency absorbs the rotating inertia (it can exceed the true efficiency).
+  fitted efficiency absorbs the rotating inertia (it can exceed the true efficiency, up to
+  its bound 1).
 * The physical constants inside ``Kv`` and ``Kt`` (``rho*Cd*Af``, ``f_rl``) are not
   separable from ``eta``.
 * ``regen_efficiency`` is identifiable from the braking samples (the ratio of recovered to
   modelled negative power); on a dynamometer with no grade it is well determined.
 
-Confidence intervals are 95 % normal intervals from a cluster-robust (sandwich) covariance
-with one cluster per trip or test: ``C = (J^T J)^-1 (sum_c J_c^T r_c r_c^T J_c) (J^T J)^-1 *
-G/(G-1)``. Samples within a trip are strongly autocorrelated, so the naive
-``s^2 (J^T J)^-1`` would be far too narrow; clustering by trip treats trips as the
-independent units. With fewer clusters than parameters + 2 the naive covariance is used
-and flagged.
+Confidence intervals are 95 % Student-t intervals from a cluster-robust (sandwich)
+covariance with one cluster per trip or test:
+``C = (J^T J)^-1 (sum_c J_c^T r_c r_c^T J_c) (J^T J)^-1 * G/(G-1)``. Samples within a trip
+are strongly autocorrelated, so the naive ``s^2 (J^T J)^-1`` would be far too narrow;
+clustering by trip treats trips as the independent units. The critical value is the t
+quantile with ``G - 1`` degrees of freedom (2.26 for 10 trips), not the normal 1.96: with
+few clusters the sandwich underestimates the spread, and normal intervals covered the truth
+in only 75-90 % of simulated calibrations on 10 drives (t intervals: 92-100 %;
+tests/energy_model/test_calibration.py checks the coverage by Monte Carlo). With fewer
+clusters than parameters + 2 the naive covariance is used (t with ``n - k`` degrees of
+freedom) and flagged.
+
+Speed from positions (errors in variables)
+------------------------------------------
+With ``speed_source="gnss"`` the regressors are estimates: the fit is exact only for exact
+speed and acceleration (on-board speed, or a dynamometer). Two effects bias it:
+
+* **Noise in the acceleration estimate.** It enters the drive force as ``k_r m e / eta``:
+  least squares attenuates the inertia coefficient (``mass/eta`` looks smaller, the
+  efficiency larger), and ``Km F^2`` and the regeneration split turn its variance into
+  apparent load. With the default queue (``max(Q, 2)``) and 0.5 m noise at 1 Hz the
+  acceleration std is 0.5 m/s^2, about the vehicle's own, and simulated drives fitted
+  ``drivetrain_efficiency`` 1.23 and ``regen_efficiency`` 1.35 (true 0.9 and 0.7). The
+  default for ``"gnss"`` therefore chooses the acceleration queue from a variance target,
+  ``target_acceleration_variance = 0.1^2`` (m/s^2)^2 (:data:`GNSS_ACCELERATION_STD_MPS2`):
+  at most ~2 % attenuation against drive-cycle accelerations of 0.5-1 m/s^2 std.
+* **Smoothing by the queues.** The estimates are the motion averaged over the queue,
+  the measured power is not: sharp changes of acceleration (pedal steps) are smeared into
+  neighbouring samples and their losses misattributed. This bias does not vanish with
+  more data. On simulated 1 Hz drive cycles with steps of acceleration up to 2.5 m/s^2 and
+  0.5 m position noise (tests/energy_model/test_calibration.py; true ``Kt`` 436 N,
+  auxiliary 400 W, ``regen_efficiency`` 0.7, ``drivetrain_efficiency`` 0.9) the fit gives
+  ``Kt`` 467 N (+7 %), ``Kv`` within 1 %, ``drivetrain_efficiency`` 0.915, but
+  ``regen_efficiency`` 0.87, ``Km`` +60 % and the auxiliary power about 100 W; those 95 %
+  intervals (which describe sampling spread only) do not cover the truth. The former
+  default (acceleration queue ``max(Q, 2)``) gave ``Kt`` 365 N, auxiliary 1143 W and the
+  efficiency at its bound. The calibrated vehicle predicts the energy of new drives through
+  the same GNSS pipeline within about 2 %.
+  Treat GNSS-calibrated parameters as an energy model, not as physical constants.
 """
 
 from __future__ import annotations
@@ -51,11 +89,14 @@ __all__ = [
     "FITTABLE",
     "DEFAULT_FIT",
     "MOTIVES_MASS_KG",
+    "GNSS_ACCELERATION_STD_MPS2",
     "calibrate",
     "calibration_samples",
 ]
 
 MOTIVES_MASS_KG = 1919.0
+# Target std of the acceleration estimate when calibrating from positions (module docstring).
+GNSS_ACCELERATION_STD_MPS2 = 0.1
 FITTABLE = (
     "Km",
     "Kv",
@@ -95,8 +136,8 @@ _BOUNDS = {
     "Km": (0.0, 0.05),
     "Kv": (0.0, 20.0),
     "Kt": (0.0, 1e5),
-    "drivetrain_efficiency": (0.05, 2.0),
-    "regen_efficiency": (0.0, 1.5),
+    "drivetrain_efficiency": (0.05, 1.0),
+    "regen_efficiency": (0.0, 1.0),
     "auxiliary_power_w": (0.0, 1e5),
     "rotating_mass_factor": (0.5, 3.0),
 }
@@ -204,7 +245,10 @@ def calibration_samples(
     speed_source : str
         ``"can"``: on-board speed, acceleration by central differences, grade from elevation
         over the integrated distance. ``"gnss"``: :func:`energy_model.trip_energy.gnss_kinematics`
-        with ``gnss_options``. Lab tests always use the dynamometer speed.
+        with ``gnss_options`` (without an ``acceleration_Q`` or
+        ``target_acceleration_variance`` there, the target is
+        ``GNSS_ACCELERATION_STD_MPS2**2``: see the module docstring on errors in variables).
+        Lab tests always use the dynamometer speed.
     grade_window_m : float
         Elevation smoothing length [m].
     gnss_options : dict, optional
@@ -233,6 +277,9 @@ def calibration_samples(
     elif speed_source == "gnss":
         opts = dict(gnss_options or {})
         opts.setdefault("grade_window_m", grade_window_m)
+        if opts.get("acceleration_Q") is None and opts.get("target_acceleration_variance") is None:
+            # errors in variables: bound the acceleration noise (module docstring)
+            opts["target_acceleration_variance"] = GNSS_ACCELERATION_STD_MPS2**2
         kin = gnss_kinematics(unit, **opts)
     else:
         raise ValueError(f"speed_source must be 'can' or 'gnss', got {speed_source!r}")
@@ -382,6 +429,10 @@ def calibrate(
     else:
         cov = bread * float(r @ r) / max(1, r.size - k)
         ci_method = "naive"
+    from scipy.stats import t as student
+
+    dof = G - 1 if ci_method == "cluster-robust" else max(1, r.size - k)
+    crit = float(student.ppf(0.975, dof))
     se = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     with np.errstate(invalid="ignore", divide="ignore"):
         corr = cov / np.outer(se, se)
@@ -391,7 +442,7 @@ def calibrate(
     params = {p: float(xi) for p, xi in zip(fit, x, strict=True)}
     std_errors = {p: float(s) for p, s in zip(fit, se, strict=True)}
     ci95 = {
-        p: (float(xi - 1.96 * s), float(xi + 1.96 * s)) for p, xi, s in zip(fit, x, se, strict=True)
+        p: (float(xi - crit * s), float(xi + crit * s)) for p, xi, s in zip(fit, x, se, strict=True)
     }
     ident = {}
     for i, p in enumerate(fit):

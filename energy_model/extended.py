@@ -56,10 +56,10 @@ class VehicleModel:
     mass_kg : float
         Vehicle mass without payload [kg].
     drivetrain_efficiency : float
-        ``eta`` dividing the grade and inertial forces [-] (> 0).
+        ``eta`` dividing the grade and inertial forces [-], in (0, 1].
     regen_efficiency : float
         Fraction of negative (regenerative) electrical power returned to the battery [-],
-        in [0, 1.5] (values above 1 only absorb a sensor scale; see calibration).
+        in [0, 1] (a drivetrain that returned more than it took in is not a vehicle).
     auxiliary_power_w : float
         Constant auxiliary load (electronics, climate) [W] (>= 0).
     rotating_mass_factor : float
@@ -90,12 +90,12 @@ class VehicleModel:
             raise ValueError(f"Kv must be non-negative [N s^2/m^2], got {self.Kv!r}")
         if self.mass_kg <= 0:
             raise ValueError(f"mass_kg must be positive [kg], got {self.mass_kg!r}")
-        if not 0 < self.drivetrain_efficiency <= 2:
+        if not 0 < self.drivetrain_efficiency <= 1:
             raise ValueError(
-                f"drivetrain_efficiency must be in (0, 2], got {self.drivetrain_efficiency!r}"
+                f"drivetrain_efficiency must be in (0, 1], got {self.drivetrain_efficiency!r}"
             )
-        if not 0 <= self.regen_efficiency <= 1.5:
-            raise ValueError(f"regen_efficiency must be in [0, 1.5], got {self.regen_efficiency!r}")
+        if not 0 <= self.regen_efficiency <= 1:
+            raise ValueError(f"regen_efficiency must be in [0, 1], got {self.regen_efficiency!r}")
         if self.auxiliary_power_w < 0:
             raise ValueError(
                 f"auxiliary_power_w must be non-negative [W], got {self.auxiliary_power_w!r}"
