@@ -60,6 +60,8 @@ _EXPORTS = {
     "GnssKinematics": "trip_energy",
     "gnss_kinematics": "trip_energy",
     "estimate_trip_energy": "trip_energy",
+    "acceleration_variance_target": "trip_energy",
+    "sample_intervals": "trip_energy",
     "validate_motives": "validation",
     # GNSS preprocessing, noise from the trace, trial simulator, chapter-5 reproduction
     "geodetic_to_enu": "gnss",
