@@ -465,29 +465,36 @@ def gnss_kinematics(
         Qa = _queue_for_acceleration_variance(noise_a, dt, target_a, m)
     Qa = max(Q, 2) if Qa is None else Qa
     v = velocity_series(s_grid, dt, Q)
-    # Refer each estimate to its queue centre (sample i >= q: t_i - q dt/2; the shorter head
-    # queues i < q: t_i - i dt/2), then sample at the trace times. Between the first and last
-    # fix, times before the first centre take the first estimate and times after the last
-    # centre the last one (the estimates nearest in time: the end of a trip at constant speed
-    # keeps that speed). Outside the span of the fixes the vehicle stands (held position
-    # before the first / after the last fix).
+    # Refer each full-queue estimate (samples i >= q) to its queue centre t_i - q dt/2, then
+    # sample at the trace times. The head samples i < q (shorter queues, far larger variance:
+    # the second difference at 5 Hz and 0.5 m noise has a 30 m/s^2 std) are not used. Between
+    # the first and last fix, times before the first centre take the first estimate and times
+    # after the last centre the last one (the estimates nearest in time: a trip that ends at
+    # constant speed keeps that speed to its last sample). Outside the span of the fixes the
+    # vehicle stands (held position before the first / after the last fix). When held rows
+    # follow the last fix, the vehicle came to rest there: its speed falls linearly from the
+    # last estimate to 0 at the last fix.
     inside = (t >= t_fix[0] - 1e-9) & (t <= t_fix[-1] + 1e-9)
+    stops_at_end = idx[-1] < n - 1
 
-    def at_trace(series, q, first):
-        i = np.arange(first, m)
-        centres = grid[i] - np.minimum(i, q) * dt / 2.0
-        vals = series[first:]
-        return np.where(inside, np.interp(t, centres, vals, left=vals[0], right=vals[-1]), 0.0)
+    def at_trace(series, q):
+        centres = grid[q:] - q * dt / 2.0
+        vals = series[q:]
+        out = np.where(inside, np.interp(t, centres, vals, left=vals[0], right=vals[-1]), 0.0)
+        return out, centres[-1], vals[-1]
 
-    # velocity sample 0 repeats sample 1, acceleration samples 0 and 1 repeat sample 2
-    # The head samples (shorter queues, far larger variance: the second difference at 5 Hz and
-    # 0.5 m noise has a 30 m/s^2 std) are not used: the first full queue's estimate is held
-    # back to the first fix.
-    speed = np.maximum(at_trace(v, Q, Q), 0.0)
+    speed, c_last, v_last = at_trace(v, Q)
+    if stops_at_end and t_fix[-1] > c_last:
+        tail = (t > c_last) & inside
+        speed[tail] = v_last * (t_fix[-1] - t[tail]) / (t_fix[-1] - c_last)
+    speed = np.maximum(speed, 0.0)
 
     def acc_at_trace(q):
         q = min(q, m - 1)
-        return at_trace(acceleration_series(s_grid, dt, q), q, q)
+        a = at_trace(acceleration_series(s_grid, dt, q), q)[0]
+        if stops_at_end:
+            a[t >= t_fix[-1] - 1e-9] = 0.0  # at rest at the last fix
+        return a
 
     if schedule is None:
         Qa = min(Qa, m - 1)

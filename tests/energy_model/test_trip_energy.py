@@ -392,3 +392,19 @@ def test_sample_intervals_cover_the_trace():
     assert_allclose(w.sum(), t[-1] - t[0] + np.median(np.diff(t)), rtol=1e-12)
     with pytest.raises(ValueError, match="time_s"):
         sample_intervals([1.0])
+
+
+def test_stop_at_the_end_of_the_trace():
+    """Cruise at 5 m/s, brake at 1 m/s^2 to rest, stand with the position held: the speed falls
+    to 0 at the last fix (not at the last queue centre, nor held at the braking speed), and
+    the braking keeps its deceleration up to the stop."""
+    t = np.arange(130.0)
+    v = np.clip(5.0 - np.maximum(t - 100.0, 0.0), 0.0, None)  # rest from t = 105 s
+    s = np.r_[0.0, np.cumsum(0.5 * (v[1:] + v[:-1]))]
+    lat, lon, _ = enu_to_geodetic(s, np.zeros_like(s), origin=ORIGIN)
+    kin = gnss_kinematics(Trace(t, lat, lon), Q=2, acceleration_Q=2)
+    assert np.all(kin.speed_mps[t >= 105] == 0.0)
+    assert np.all(kin.acceleration_mps2[t >= 105] == 0.0)
+    braking = (t >= 102) & (t <= 104)
+    assert_allclose(kin.speed_mps[braking], v[braking], atol=0.6)
+    assert_allclose(kin.acceleration_mps2[braking], -1.0, atol=0.35)
