@@ -402,7 +402,7 @@ def test_stop_at_the_end_of_the_trace():
     v = np.clip(5.0 - np.maximum(t - 100.0, 0.0), 0.0, None)  # rest from t = 105 s
     s = np.r_[0.0, np.cumsum(0.5 * (v[1:] + v[:-1]))]
     lat, lon, _ = enu_to_geodetic(s, np.zeros_like(s), origin=ORIGIN)
-    kin = gnss_kinematics(Trace(t, lat, lon), Q=2, acceleration_Q=2)
+    kin = gnss_kinematics(Trace(t, lat, lon), Q=4, acceleration_Q=4)
     assert np.all(kin.speed_mps[t >= 105] == 0.0)
     assert np.all(kin.acceleration_mps2[t >= 105] == 0.0)
     braking = (t >= 102) & (t <= 104)
