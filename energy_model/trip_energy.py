@@ -277,7 +277,8 @@ def _secant_span(trace: Trace, idx: np.ndarray, dt: float) -> int:
         sec = np.hypot(
             east[2 * h + 1 :] - east[: -2 * h - 1], north[2 * h + 1 :] - north[: -2 * h - 1]
         )
-        if np.median(sec[sec > 0]) >= need if np.any(sec > 0) else False:
+        sec = sec[sec > 0]
+        if sec.size and np.median(sec) >= need:
             return h
     return _MAX_SECANT_SPAN
 
@@ -679,7 +680,19 @@ def estimate_trip_energy(
     """Trip energy [Wh] and average power [W] from GNSS alone and a calibrated vehicle.
 
     ``E = sum_i P_battery(v_i, a_i, theta_i) dt_i / 3600`` (extended model, see
-    :mod:`energy_model.extended`).
+    :mod:`energy_model.extended`; ``dt_i`` from :func:`sample_intervals`, so ``E`` is the
+    integral over ``[t_0, t_{n-1} + dt_nominal]``, ``duration_s`` that interval's length and
+    ``average_power_w = E / duration_s``).
+
+    Acceleration noise does not average out of the energy: it enters ``Km F^2`` squared,
+    and regeneration (``regen_efficiency < 1``) recovers less of the negative excursions
+    than the positive ones cost. With neither ``acceleration_Q`` nor
+    ``target_acceleration_variance`` given (and a method from positions other than
+    ``two_point``), the acceleration queue is chosen so that this bias stays below 1 % of
+    the vehicle's steady power at the trip's mean speed
+    (:func:`acceleration_variance_target`); the MOTIVES preset instead gives its
+    cross-validated queues. A 2 t vehicle at 5 m/s with 0.5 m white position noise at 5 Hz
+    came out at 24 kW with ``max(Q, 2)``; 2.09 kW with the default (true 2.10 kW).
 
     Parameters
     ----------
@@ -696,8 +709,10 @@ def estimate_trip_energy(
         fixes makes it) or ``"can_speed"``.
     Q : int, optional
         Velocity queue size; automatic (noise estimate, Algorithm 1) when omitted.
-    acceleration_Q, gnss_lag_s, repair_glitches, glitch_threshold, grade_window_m,
-    target_velocity_variance, target_acceleration_variance
+    acceleration_Q, target_acceleration_variance
+        As in :func:`gnss_kinematics`; when both are omitted the variance target comes from
+        the vehicle (above).
+    gnss_lag_s, repair_glitches, glitch_threshold, grade_window_m, target_velocity_variance
         As in :func:`gnss_kinematics`.
 
     Returns
