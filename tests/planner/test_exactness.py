@@ -343,9 +343,12 @@ def _stress_cases(n, seed):
 
 
 def test_planner_equals_brute_force_with_many_chargers_and_small_batteries():
-    """Two or three chargers, usable window 0.3-1x the least route energy: several stops."""
+    """Two or three chargers, usable window 0.3-1x the least route energy: charging stops,
+    some routes with two, and many not-enough-energy answers (extra start energy checked)."""
     cases = _stress_cases(300, SEED + 1)
-    assert sum(len(r.best.stops()) >= 2 for *_, r in cases if r.feasible) >= 5
+    stops = [len(r.best.stops()) for *_, r in cases if r.feasible]
+    assert sum(k >= 1 for k in stops) >= 15 and sum(k >= 2 for k in stops) >= 3
+    assert sum(not r.feasible and not r.unreachable for *_, r in cases) >= 100
     bad, _, _ = _planner_disagreements(cases)
     assert not bad, _describe(bad)
 
