@@ -113,6 +113,9 @@ def _dominates(L, a, b, energy_obj, tolE, node_cid, ch_const, ch_pw, ch_ptr, ch_
         return True
     if ua < 0:
         return True
+    if ua == ub and sa >= sb and uya <= uyb + tol:
+        # same charger, a no higher on its convex charging-time curve and needing no more
+        return True
     ca = node_cid[ua]
     cb = node_cid[ub]
     if ch_const[ca]:
@@ -396,17 +399,14 @@ def label_search(
                     # slack is left)
                     fills[nfill] = max(r, 0.0)
                     nfill += 1
-                    if r > 1e-12:
-                        if not both_const:
-                            for kk in range(1, curve_splits):
-                                fills[nfill] = r * kk / curve_splits
+                    if r > 1e-12 and not both_const:
+                        # SoC here brought to a level of a fixed grid over the usable window
+                        # (finite, so revisits cannot breed new SoC values forever)
+                        for kk in range(1, curve_splits):
+                            x = smin + (cap - smin) * kk / curve_splits - s
+                            if 1e-12 < x < r - 1e-12:
+                                fills[nfill] = x
                                 nfill += 1
-                            if not ch_const[cu]:
-                                for bk in range(ch_ptr[cu], ch_ptr[cu + 1]):
-                                    sb = ch_s[bk]
-                                    if uy < sb < uy + r and nfill < fills.shape[0]:
-                                        fills[nfill] = sb - uy
-                                        nfill += 1
                     for fi in range(nfill):
                         x = fills[fi]
                         y = uy + x

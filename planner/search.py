@@ -386,6 +386,10 @@ class _Search:
         if rb <= tol:
             return True
         # b can raise its SoC by x in [0, rb] at cost cb(x); a must match at no more time
+        if ua == ub and ua >= 0 and sa >= sb and uya <= uyb + tol:
+            # same charger, a starts no higher on its (convex) charging-time curve and needs
+            # no more: its cost never exceeds b's
+            return True
         ia, sa_ = self.rates(ua, uya, ra) if ua >= 0 else (_INF, _INF)
         ib, _ = self.rates(ub, uyb, rb)
         if sa_ <= ib or ua < 0:
@@ -665,14 +669,14 @@ class _Search:
         # "fill u up to its slack, then defer to w" -- with no slack left (SoC at the cap or
         # above it at the origin) this is the plain switch to w
         fills = [max(r, 0.0)]
-        if r > 1e-12:
-            if not both_constant:
-                for k in range(1, CURVE_SPLITS):
-                    fills.append(r * k / CURVE_SPLITS)
-                if not cu.constant:
-                    for sb in cu.s:
-                        if uy < sb < uy + r:
-                            fills.append(sb - uy)
+        if r > 1e-12 and not both_constant:
+            # fills that bring the SoC here to a level of a fixed grid over the usable window
+            # (a finite set, so revisiting chargers cannot breed new SoC values forever)
+            smin = self.smin
+            for k in range(1, CURVE_SPLITS):
+                x = smin + (cap - smin) * k / CURVE_SPLITS - s
+                if 1e-12 < x < r - 1e-12:
+                    fills.append(x)
         if not both_constant:
             out.append(switch(t, s, commit(uy)))
         for x in fills:
