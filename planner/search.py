@@ -21,8 +21,9 @@ enough" is decided by the road ahead, not guessed. At a charger node the label b
   faster one is full);
 * the new charger at least as fast: commit the old deferred charge as it is and defer to the new
   one (charge moved later to a faster charger never costs time);
-* a curved charger on either side: all of the above plus fills of the deferred charger at
-  ``CURVE_SPLITS`` evenly spaced fractions of its slack and at its curve breakpoints.
+* a curved charger on either side: all of the above plus fills of the deferred charger that
+  bring the SoC to each level of a fixed grid of ``CURVE_SPLITS`` steps over the usable window
+  (a finite set, so searches that revisit curved chargers terminate).
 
 Labels are pruned by a dominance test that is valid for every continuation (a dominating label
 can follow the dominated one's continuation, charging to the same departure SoCs, at no more time
@@ -948,7 +949,7 @@ def plan(query, network=None, *, observations=None, engine: str = "compiled") ->
     if any(not chargers[node].constant for (_p, node, _a, _y, _dt) in sim["stops"]):
         reason += (
             f" (curved chargers: charge split between consecutive curved stops chosen "
-            f"on a 1/{CURVE_SPLITS} grid of the slack, see planner.search)"
+            f"on a 1/{CURVE_SPLITS} grid of the usable window, see planner.search)"
         )
     else:
         reason += " (exact)"

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -615,3 +616,42 @@ def test_slower_charger_after_a_faster_one_without_slack(objective):
         assert_allclose(cost, lp[1], rtol=1e-9)
     assert_allclose(ans.soc_final, 0.05, rtol=1e-6)
     assert plan(query("v0", "v2", bat, objective), network=net, engine="python") == ans
+
+
+# two curved chargers a vehicle can shuttle between; short of energy overall
+PING_PONG = json.loads(
+    '{"network": {"nodes": [{"id": "n0", "x_m": 2353.5986108127713, "y_m": 1184.4736622222497, '
+    '"elevation_m": 78.35891743841762}, {"id": "n1", "x_m": 1761.875775534235, "y_m": 1460.8131'
+    '771065616, "elevation_m": 51.782594040869775}, {"id": "n2", "x_m": 961.6241081826471, "y_m'
+    '": 861.0411979629238, "elevation_m": 86.14336200775325}, {"id": "n3", "x_m": 404.971481815'
+    '58583, "y_m": 514.672301111748, "elevation_m": 12.955724632180718}, {"id": "n4", "x_m": 10'
+    '52.00118822756, "y_m": 1224.74319884396, "elevation_m": 9.898720577595302}], "edges": [{"s'
+    'ource": "n0", "target": "n1", "length_m": 696.1973352011508, "terrain": "road", "speed_mps'
+    '": 6.206701978695023}, {"source": "n1", "target": "n0", "length_m": 696.1973352011508, "te'
+    'rrain": "road", "speed_mps": 6.206701978695023}, {"source": "n0", "target": "n2", "length_'
+    'm": 1750.8668874779107, "terrain": "track"}, {"source": "n2", "target": "n0", "length_m": '
+    '1750.8668874779107, "terrain": "track"}, {"source": "n2", "target": "n3", "length_m": 777.'
+    '8982435302124, "terrain": "track", "speed_mps": 12.164440296485171}, {"source": "n3", "tar'
+    'get": "n2", "length_m": 777.8982435302124, "terrain": "track", "speed_mps": 12.16444029648'
+    '5171}, {"source": "n3", "target": "n4", "length_m": 1237.156707618686, "terrain": "track",'
+    ' "speed_mps": 17.31191261609243}, {"source": "n4", "target": "n3", "length_m": 1237.156707'
+    '618686, "terrain": "track", "speed_mps": 17.31191261609243}], "chargers": [{"node": "n3", '
+    '"power_w": 34486.416845702086, "curve": [[0.0, 34486.416845702086], [0.5666955996854627, 3'
+    "4486.416845702086], [0.7166955996854627, 17243.208422851043], [1.0, 6897.283369140418]]}, "
+    '{"node": "n4", "power_w": 24576.931504996723, "curve": [[0.0, 24576.931504996723], [0.7262'
+    "208269126429, 24576.931504996723], [0.8762208269126429, 12288.465752498361], [1.0, 4915.38"
+    '6300999345]]}]}, "vehicle": {"Km": 0.00010113605112086513, "Kv": 0.7757909185312573, "Kt":'
+    ' {"road": 893.0988171869537, "track": 1548.03794979072}, "mass_kg": 5953.992114579692, "dr'
+    'ivetrain_efficiency": 0.8109949913971783, "regen_efficiency": 0.0, "auxiliary_power_w": 68'
+    '5.3646309689628, "cruise_speed_mps": 10.043282898633212}, "origin": "n3", "destination": "'
+    'n1", "objective": "time", "payload_kg": 2541.048950162745, "battery": {"capacity_wh": 3353'
+    '.5255214017957, "soc_initial": 0.6155490240828463, "soc_min": 0.09045769597245479, "soc_ma'
+    'x": 0.9269215825240558}}'
+)
+
+
+@pytest.mark.parametrize("engine", ["compiled", "python"])
+def test_search_with_revisited_curved_chargers_terminates(engine):
+    ans = plan(PING_PONG, engine=engine)
+    assert not ans.feasible and ans.unreachable is False
+    assert ans.extra_start_energy_wh > 0
