@@ -51,6 +51,8 @@ import math
 
 import numpy as np
 
+from .velocity import _check_dt, _check_positions
+
 __all__ = [
     "acceleration_weights",
     "acceleration_weights_kkt",
@@ -68,16 +70,6 @@ def _check_queue(Q) -> int:
     if Q < 2:
         raise ValueError(f"Q must be an integer >= 2 (a parabola needs 3 samples), got {Q!r}")
     return int(Q)
-
-
-def _check_dt(dt) -> float:
-    try:
-        x = float(dt)
-    except (TypeError, ValueError):
-        raise ValueError(f"dt must be a finite positive number, got {dt!r}") from None
-    if not math.isfinite(x) or x <= 0:
-        raise ValueError(f"dt must be a finite positive number, got {dt!r}")
-    return x
 
 
 def _constraints(Q: int) -> tuple[np.ndarray, np.ndarray]:
@@ -355,20 +347,3 @@ def acceleration_series_times(time_s, positions, Q: int, *, chunk_size: int = 65
         out[i] = second_derivative(t[None, : i + 1], X[: i + 1].T[None])[0]
     out[:2] = out[2]
     return out[:, 0] if x.ndim == 1 else out
-
-
-def _check_positions(positions, Q: int) -> np.ndarray:
-    try:
-        x = np.asarray(positions, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError("positions must be a numeric array of shape (n,) or (n, d)") from None
-    if x.ndim not in (1, 2) or (x.ndim == 2 and x.shape[1] < 1):
-        raise ValueError(f"positions must have shape (n,) or (n, d), got shape {x.shape}")
-    n = x.shape[0]
-    if n < Q + 1:
-        raise ValueError(f"positions has {n} samples; the queue size Q={Q} needs at least {Q + 1}")
-    finite = np.all(np.isfinite(x.reshape(n, -1)), axis=1)
-    if not finite.all():
-        bad = int(np.flatnonzero(~finite)[0])
-        raise ValueError(f"positions contains NaN or infinite values (first at sample {bad})")
-    return x

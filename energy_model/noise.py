@@ -58,7 +58,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .velocity import optimal_weights, weights_variance_factor
+from .velocity import _check_dt, optimal_weights, weights_variance_factor
 
 
 def _positions_matrix(positions) -> np.ndarray:
@@ -73,16 +73,6 @@ def _positions_matrix(positions) -> np.ndarray:
     if not np.all(np.isfinite(x)):
         raise ValueError("positions contains NaN or infinite values")
     return x
-
-
-def _check_dt(dt) -> float:
-    try:
-        dt = float(dt)
-    except (TypeError, ValueError):
-        raise ValueError(f"dt must be a finite positive number, got {dt!r}") from None
-    if not np.isfinite(dt) or dt <= 0:
-        raise ValueError(f"dt must be a finite positive number, got {dt!r}")
-    return dt
 
 
 def _residual_projector(w: int, degree: int) -> np.ndarray:
