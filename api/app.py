@@ -30,7 +30,7 @@ from collections import OrderedDict
 from collections.abc import Callable
 from typing import Any
 
-from fastapi import Depends, FastAPI, HTTPException, Path, Query, Request, Security
+from fastapi import Depends, FastAPI, Header, HTTPException, Path, Query, Request, Security
 from fastapi.concurrency import run_in_threadpool
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse, Response
@@ -41,7 +41,7 @@ from planner.errors import PlannerError, RouteInfeasible
 from planner.models import Answer, NetworkSpec, Vehicle
 
 from . import schemas as s
-from .store import Document, Store
+from .store import Document, Store, VersionConflict
 
 __all__ = ["create_app", "DEFAULT_MAX_BODY_BYTES", "DEFAULT_MAX_TRACE_POINTS"]
 
@@ -473,6 +473,164 @@ class _Service:
             )
 
 
+# --------------------------------------------------------------------------------------------
+# conditional requests (RFC 9110 section 13): ETag = the document version
+# --------------------------------------------------------------------------------------------
+def _etag(version: int) -> str:
+    """The strong entity tag of a document version: ``3`` -> ``"3"``."""
+    return f'"{int(version)}"'
+
+
+# entity-tag = [ "W/" ] DQUOTE *etagc DQUOTE ; etagc = %x21 / %x23-7E / obs-text
+_ENTITY_TAG = re.compile(r'[ \t]*(W/)?"([\x21\x23-\x7e\x80-\xff]*)"[ \t]*(?:,|$)')
+
+_IF_MATCH_DOC = (
+    'Write only if the stored document\'s ETag is one of these (e.g. `"3"`, the version read '
+    "before); `*`: only if the document exists. Otherwise 412 and nothing is written."
+)
+_IF_NONE_MATCH_PUT_DOC = (
+    "`*`: create only, 412 if the id exists; or entity tags the stored document must not "
+    "match (412 if it does)."
+)
+_IF_NONE_MATCH_GET_DOC = (
+    "304 Not Modified (no body) if the stored document's ETag matches one of these (weak "
+    "comparison), or `*` and it exists."
+)
+_ETAG_HEADER = {
+    "ETag": {
+        "description": 'The document version as a strong entity tag, e.g. `"3"`; send it back '
+        "in If-Match to write only that version",
+        "required": True,
+        "schema": {"type": "string"},
+    }
+}
+_PRECONDITION_FAILED = {
+    412: {
+        **_ERR,
+        "description": "If-Match or If-None-Match does not hold for the stored document",
+    }
+}
+_NOT_MODIFIED = {
+    304: {"description": "Not modified: If-None-Match matched (no body)", "headers": _ETAG_HEADER}
+}
+
+
+def _parse_etags(value: str | None, header: str) -> str | list[tuple[bool, str]] | None:
+    """An If-Match / If-None-Match value: ``None`` (absent), ``"*"``, or ``[(weak, opaque)]``.
+
+    Malformed values are 422 at ``["header", header]``.
+    """
+    if value is None:
+        return None
+    name = {"if-match": "If-Match", "if-none-match": "If-None-Match"}.get(header, header)
+    text = value.strip(" \t")
+    if text == "*":
+        return "*"
+    tags: list[tuple[bool, str]] = []
+    pos = 0
+    while pos < len(text):
+        m = _ENTITY_TAG.match(text, pos)
+        if m is None or m.end() == pos:
+            example = '"3"'
+            if text.isdigit():
+                example = f'"{text}"'
+            raise RequestValidationError(
+                [
+                    {
+                        "loc": ["header", header],
+                        "msg": f"{name} must be * or a comma-separated list of quoted entity "
+                        f"tags such as {example}; got {value!r}",
+                        "type": "value_error",
+                    }
+                ]
+            )
+        tags.append((m.group(1) is not None, m.group(2)))
+        pos = m.end()
+    if not tags:
+        raise RequestValidationError(
+            [
+                {
+                    "loc": ["header", header],
+                    "msg": f'{name} is empty: give * or entity tags such as "3"',
+                    "type": "value_error",
+                }
+            ]
+        )
+    return tags
+
+
+def _tags_text(tags) -> str:
+    return ", ".join(("W/" if weak else "") + f'"{opaque}"' for weak, opaque in tags)
+
+
+class _Conditions:
+    """The preconditions of a PUT or DELETE, evaluated by the store inside its transaction.
+
+    ``If-Match`` uses the strong comparison (a weak tag never matches), ``If-None-Match`` the
+    weak one; a version is stored as the opaque tag ``str(version)`` and absent is 0.
+    """
+
+    def __init__(self, if_match: str | None, if_none_match: str | None = None):
+        self.if_match = _parse_etags(if_match, "if-match")
+        self.if_none_match = _parse_etags(if_none_match, "if-none-match")
+
+    @property
+    def precondition(self) -> Callable[[int], bool] | None:
+        if self.if_match is None and self.if_none_match is None:
+            return None
+        return lambda current: self._failed_header(current) is None
+
+    def _failed_header(self, current: int) -> str | None:
+        tag = str(current)
+        if self.if_match is not None:
+            if self.if_match == "*":
+                ok = current > 0
+            else:
+                ok = current > 0 and any(not w and o == tag for w, o in self.if_match)
+            if not ok:
+                return "if-match"
+        if self.if_none_match is not None:
+            if self.if_none_match == "*":
+                ok = current == 0
+            else:
+                ok = current == 0 or not any(o == tag for _, o in self.if_none_match)
+            if not ok:
+                return "if-none-match"
+        return None
+
+    def failure(self, what: str, doc_id: str, current: int) -> HTTPException:
+        """The 412 of a failed precondition against the stored version ``current``."""
+        header = self._failed_header(current) or "if-match"
+        if current == 0:
+            state = f"no {what} with id {doc_id!r} exists"
+        else:
+            state = f"{what} {doc_id!r} is at version {current} (ETag {_etag(current)})"
+        if header == "if-match":
+            if self.if_match == "*":
+                msg = f"If-Match: * needs an existing {what}, but {state}"
+            else:
+                given = _tags_text(self.if_match)
+                msg = f"If-Match: {given} expects that version, but {state}"
+                if any(w and o == str(current) for w, o in self.if_match):
+                    msg += " (If-Match compares strongly: a weak W/ tag never matches)"
+        elif self.if_none_match == "*":
+            msg = f"If-None-Match: * writes only a new {what}, but {state}"
+        else:
+            given = _tags_text(self.if_none_match)
+            msg = f"If-None-Match: {given} excludes the stored version, but {state}"
+        msg = "precondition failed: " + msg
+        headers = {"ETag": _etag(current)} if current > 0 else None
+        return _error(412, msg, ("header", header), "precondition_failed", headers=headers)
+
+
+def _not_modified(if_none_match: str | None, version: int) -> bool:
+    """GET: does ``If-None-Match`` match the stored version (weak comparison)?"""
+    tags = _parse_etags(if_none_match, "if-none-match")
+    if tags is None:
+        return False
+    return tags == "*" or any(o == str(version) for _, o in tags)
+
+
 def _id_path():
     return Path(..., pattern=s.ID_PATTERN, description="Stored document id")
 
@@ -485,8 +643,16 @@ def _writer(request: Request, _key: str | None = Security(_api_key_header)) -> N
     _service(request).require_key(request)
 
 
-def _json_response(payload: bytes | str, status: int = 200) -> Response:
-    return Response(payload, status_code=status, media_type="application/json")
+def _json_response(payload: bytes | str, status: int = 200, headers=None) -> Response:
+    return Response(payload, status_code=status, media_type="application/json", headers=headers)
+
+
+def _if_match_param():
+    return Header(None, description=_IF_MATCH_DOC)
+
+
+def _if_none_match_param(description: str):
+    return Header(None, description=description)
 
 
 def _page(total: int, limit: int, offset: int, count: int) -> dict:
@@ -530,7 +696,11 @@ def _vehicle_doc(doc: Document, created: bool | None = None) -> dict:
 def _trace(t: s.TraceIn):
     from energy_model.trace import Trace
 
-    channels = {"power_w": t.power_w} if t.power_w is not None else {}
+    channels = {}
+    if t.power_w is not None:
+        channels["power_w"] = t.power_w
+    if t.speed_mps is not None:  # the name energy_model's "can" kinematics read
+        channels["speed_mps"] = t.speed_mps
     return Trace(t.time_s, t.lat_deg, t.lon_deg, t.elevation_m, channels=channels, name=t.name)
 
 
@@ -744,57 +914,100 @@ def create_app(
     @app.put(
         "/v1/networks/{network_id}",
         response_model=s.NetworkPut,
-        responses={201: {"model": s.NetworkPut, "description": "Created"}, **_WRITE_ERRORS},
+        responses={
+            200: {"headers": _ETAG_HEADER},
+            201: {"model": s.NetworkPut, "description": "Created", "headers": _ETAG_HEADER},
+            **_WRITE_ERRORS,
+            **_PRECONDITION_FAILED,
+        },
         tags=["networks"],
         dependencies=[Depends(_writer)],
         summary="Store a network",
     )
-    def put_network(spec: NetworkSpec, network_id: str = _id_path()):
-        """Validate, store and index a network (200 replaced, 201 created)."""
+    def put_network(
+        spec: NetworkSpec,
+        network_id: str = _id_path(),
+        if_match: str | None = _if_match_param(),
+        if_none_match: str | None = _if_none_match_param(_IF_NONE_MATCH_PUT_DOC),
+    ):
+        """Validate, store and index a network (200 replaced, 201 created).
+
+        ``If-Match: "<version>"`` replaces only that version and ``If-None-Match: *`` creates
+        only (412 otherwise); the check and the write are one transaction."""
         from planner.network import load_network
 
+        cond = _Conditions(if_match, if_none_match)
         network = load_network(spec)  # validates references, terrains, geometry
         summary = {
             "nodes": len(spec.nodes),
             "edges": len(spec.edges),
             "chargers": len(spec.chargers),
         }
-        doc = store.put(
-            NETWORK, network_id, spec.model_dump_json(exclude_none=True), summary=summary
-        )
+        try:
+            doc = store.put(
+                NETWORK,
+                network_id,
+                spec.model_dump_json(exclude_none=True),
+                summary=summary,
+                precondition=cond.precondition,
+            )
+        except VersionConflict as exc:
+            raise cond.failure("network", network_id, exc.current) from exc
         service.networks.put(network_id, doc.revision, network)
         created = doc.version == 1
         return JSONResponse(
-            {**_network_info(doc), "created": created}, status_code=201 if created else 200
+            {**_network_info(doc), "created": created},
+            status_code=201 if created else 200,
+            headers={"ETag": _etag(doc.version)},
         )
 
     @app.get(
         "/v1/networks/{network_id}",
         response_model=s.NetworkDocument,
-        responses=_READ_ERRORS,
+        responses={200: {"headers": _ETAG_HEADER}, **_NOT_MODIFIED, **_READ_ERRORS},
         tags=["networks"],
     )
-    def get_network(network_id: str = _id_path()):
+    def get_network(
+        network_id: str = _id_path(),
+        if_none_match: str | None = _if_none_match_param(_IF_NONE_MATCH_GET_DOC),
+    ):
+        """The stored network with its version (also as the ``ETag`` header)."""
         doc = store.get(NETWORK, network_id)
         if doc is None:
+            _parse_etags(if_none_match, "if-none-match")  # malformed is 422 in any case
             raise _not_found("network", network_id, ("path", "network_id"))
+        etag = {"ETag": _etag(doc.version)}
+        if _not_modified(if_none_match, doc.version):
+            return Response(status_code=304, headers=etag)
         head = json.dumps(_network_info(doc))[:-1]
         # The stored body is the validated NetworkSpec's JSON: embed it without re-parsing.
-        return _json_response(f'{head}, "network": {doc.body}}}')
+        return _json_response(f'{head}, "network": {doc.body}}}', headers=etag)
 
     @app.delete(
         "/v1/networks/{network_id}",
         response_model=s.Deleted,
-        responses=_WRITE_ERRORS,
+        responses={**_WRITE_ERRORS, **_PRECONDITION_FAILED},
         tags=["networks"],
         dependencies=[Depends(_writer)],
     )
-    def delete_network(network_id: str = _id_path()):
-        """Delete a network and its observations."""
-        n = store.delete_many([(NETWORK, network_id), (OBSERVATIONS, network_id)])
+    def delete_network(network_id: str = _id_path(), if_match: str | None = _if_match_param()):
+        """Delete a network and its observations (one transaction).
+
+        With ``If-Match: "<version>"`` only that version is deleted (412 otherwise, also when
+        the network is absent); ``If-Match: *`` needs it to exist."""
+        cond = _Conditions(if_match)
+        try:
+            existed = store.delete(
+                NETWORK,
+                network_id,
+                precondition=cond.precondition,
+                cascade=[(OBSERVATIONS, network_id)],
+            )
+        except VersionConflict as exc:
+            raise cond.failure("network", network_id, exc.current) from exc
         service.networks.drop(network_id)
         service.observations.drop(network_id)
-        if store.get(NETWORK, network_id) is None and n == 0:
+        if not existed:
             raise _not_found("network", network_id, ("path", "network_id"))
         return {"id": network_id, "deleted": True}
 
@@ -886,37 +1099,79 @@ def create_app(
     @app.put(
         "/v1/vehicles/{vehicle_id}",
         response_model=s.VehicleDocument,
-        responses={201: {"model": s.VehicleDocument, "description": "Created"}, **_WRITE_ERRORS},
+        responses={
+            200: {"headers": _ETAG_HEADER},
+            201: {"model": s.VehicleDocument, "description": "Created", "headers": _ETAG_HEADER},
+            **_WRITE_ERRORS,
+            **_PRECONDITION_FAILED,
+        },
         tags=["vehicles"],
         dependencies=[Depends(_writer)],
     )
-    def put_vehicle(vehicle: Vehicle, vehicle_id: str = _id_path()):
-        """Store a vehicle (200 replaced, 201 created)."""
-        doc = store.put(VEHICLE, vehicle_id, vehicle.model_dump_json(exclude_none=True), summary={})
+    def put_vehicle(
+        vehicle: Vehicle,
+        vehicle_id: str = _id_path(),
+        if_match: str | None = _if_match_param(),
+        if_none_match: str | None = _if_none_match_param(_IF_NONE_MATCH_PUT_DOC),
+    ):
+        """Store a vehicle (200 replaced, 201 created).
+
+        ``If-Match: "<version>"`` replaces only that version and ``If-None-Match: *`` creates
+        only (412 otherwise); the check and the write are one transaction."""
+        cond = _Conditions(if_match, if_none_match)
+        try:
+            doc = store.put(
+                VEHICLE,
+                vehicle_id,
+                vehicle.model_dump_json(exclude_none=True),
+                summary={},
+                precondition=cond.precondition,
+            )
+        except VersionConflict as exc:
+            raise cond.failure("vehicle", vehicle_id, exc.current) from exc
         created = doc.version == 1
-        return JSONResponse(_vehicle_doc(doc, created), status_code=201 if created else 200)
+        return JSONResponse(
+            _vehicle_doc(doc, created),
+            status_code=201 if created else 200,
+            headers={"ETag": _etag(doc.version)},
+        )
 
     @app.get(
         "/v1/vehicles/{vehicle_id}",
         response_model=s.VehicleDocument,
-        responses=_READ_ERRORS,
+        responses={200: {"headers": _ETAG_HEADER}, **_NOT_MODIFIED, **_READ_ERRORS},
         tags=["vehicles"],
     )
-    def get_vehicle(vehicle_id: str = _id_path()):
+    def get_vehicle(
+        vehicle_id: str = _id_path(),
+        if_none_match: str | None = _if_none_match_param(_IF_NONE_MATCH_GET_DOC),
+    ):
+        """The stored vehicle with its version (also as the ``ETag`` header)."""
         doc = store.get(VEHICLE, vehicle_id)
         if doc is None:
+            _parse_etags(if_none_match, "if-none-match")  # malformed is 422 in any case
             raise _not_found("vehicle", vehicle_id, ("path", "vehicle_id"))
-        return _vehicle_doc(doc)
+        etag = {"ETag": _etag(doc.version)}
+        if _not_modified(if_none_match, doc.version):
+            return Response(status_code=304, headers=etag)
+        return JSONResponse(_vehicle_doc(doc), headers=etag)
 
     @app.delete(
         "/v1/vehicles/{vehicle_id}",
         response_model=s.Deleted,
-        responses=_WRITE_ERRORS,
+        responses={**_WRITE_ERRORS, **_PRECONDITION_FAILED},
         tags=["vehicles"],
         dependencies=[Depends(_writer)],
     )
-    def delete_vehicle(vehicle_id: str = _id_path()):
-        if not store.delete(VEHICLE, vehicle_id):
+    def delete_vehicle(vehicle_id: str = _id_path(), if_match: str | None = _if_match_param()):
+        """Delete a vehicle; with ``If-Match: "<version>"`` only that version (412 otherwise,
+        also when it is absent; the check and the delete are one transaction)."""
+        cond = _Conditions(if_match)
+        try:
+            existed = store.delete(VEHICLE, vehicle_id, precondition=cond.precondition)
+        except VersionConflict as exc:
+            raise cond.failure("vehicle", vehicle_id, exc.current) from exc
+        if not existed:
             raise _not_found("vehicle", vehicle_id, ("path", "vehicle_id"))
         return {"id": vehicle_id, "deleted": True}
 
@@ -1068,8 +1323,14 @@ def _observation_kwargs(o) -> dict:
     return {k: d[k] for k in keys if k in d}
 
 
+#: API speed source -> ``energy_model.calibration.calibrate(speed_source=...)``.
+_SPEED_SOURCES = {"gnss": "gnss", "speed": "can"}
+
+
 def _calibrate_series(req: s.CalibrationRequest, service: _Service) -> tuple[dict, dict]:
-    """Fit the extended model to recorded drives (``energy_model.calibration.calibrate``)."""
+    """Fit the extended model to recorded drives (``energy_model.calibration.calibrate``),
+    with speed from the positions (``"gnss"``) or each drive's ``speed_mps`` channel
+    (``"speed"``, calibrate's ``"can"``)."""
     from energy_model.calibration import calibrate
 
     for i, tr in enumerate(req.series):
@@ -1077,7 +1338,11 @@ def _calibrate_series(req: s.CalibrationRequest, service: _Service) -> tuple[dic
     traces = [_trace(tr) for tr in req.series]
     with _numeric_failures(("body", "series")):
         try:
-            res = calibrate(traces, mass_kg=req.vehicle.mass_kg, speed_source="gnss")
+            res = calibrate(
+                traces,
+                mass_kg=req.vehicle.mass_kg,
+                speed_source=_SPEED_SOURCES[req.speed_source],
+            )
         except (ValueError, KeyError) as exc:
             msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else str(exc)
             raise RequestValidationError(
@@ -1105,6 +1370,7 @@ def _calibrate_series(req: s.CalibrationRequest, service: _Service) -> tuple[dic
         "vehicle_id": None,
         "version": None,
         "method": "series",
+        "speed_source": req.speed_source,
         "parameters": params,
         "identifiability": {str(k): str(v) for k, v in res.identifiability.items()},
         "residual_rms_w": _finite(res.residual_rms_w),
@@ -1135,6 +1401,7 @@ def _calibration_out(fit, n_trials: int) -> dict:
         "residuals_w": _series(np.asarray(residuals, dtype=float).ravel()),
         "trials": n_trials,
         "method": "means",
+        "speed_source": None,
         "residual_rms_w": _finite(getattr(fit, "rmse_w", None)),
         "vehicle": None,
         "vehicle_id": None,

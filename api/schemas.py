@@ -160,12 +160,17 @@ class TraceIn(_Request):
     power_w: list[Finite] | None = Field(
         None, description="Measured electrical power, if monitored [W]"
     )
+    speed_mps: list[Annotated[float, Field(ge=0, allow_inf_nan=False)]] | None = Field(
+        None,
+        description="The vehicle's own speed (on-board / CAN), if logged [m/s]; used by "
+        'calibrations with speed_source "speed", ignored by estimates and observations',
+    )
     name: str = Field("", max_length=200)
 
     @model_validator(mode="after")
     def _shape(self):
         n = len(self.time_s)
-        for label in ("lat_deg", "lon_deg", "elevation_m", "power_w"):
+        for label in ("lat_deg", "lon_deg", "elevation_m", "power_w", "speed_mps"):
             values = getattr(self, label)
             if values is not None and len(values) != n:
                 raise ValueError(f"{label} has {len(values)} samples, time_s has {n}")
@@ -292,14 +297,21 @@ class CalibrationRequest(_Request):
     Either ``trials``: per-trial means, fitted to Eq. 3.2 (shared ``Km``, ``Kv``, a ``Kt`` per
     terrain) by non-linear least squares; or ``series``: recorded drives with a ``power_w``
     channel, fitted to the extended model (acceleration, grade, regeneration, auxiliary load)
-    with speed from the positions; ``vehicle.mass_kg`` is then required (mass is not
-    identifiable apart from the drivetrain efficiency) and ``terrain`` labels the one ``Kt``.
+    with speed from the positions (``speed_source="gnss"``) or from each drive's own
+    ``speed_mps`` channel (``speed_source="speed"``, the on-board speed: no errors in
+    variables); ``vehicle.mass_kg`` is then required (mass is not identifiable apart from the
+    drivetrain efficiency) and ``terrain`` labels the one ``Kt``.
     """
 
     trials: list[CalibrationTrial] | None = Field(None, min_length=3, max_length=10000)
     series: list[TraceIn] | None = Field(None, min_length=1, max_length=50)
     terrain: str = Field(
         "road", min_length=1, max_length=100, description="Terrain label of Kt with series"
+    )
+    speed_source: Literal["gnss", "speed"] = Field(
+        "gnss",
+        description='With series: speed and acceleration from the positions ("gnss") or from '
+        "every series' speed_mps channel (\"speed\", the vehicle's own speed)",
     )
     store_as: DocId | None = Field(None, description="Store the result as this vehicle id")
     vehicle: VehicleBase | None = Field(
@@ -319,6 +331,17 @@ class CalibrationRequest(_Request):
             for i, tr in enumerate(self.series):
                 if tr.power_w is None:
                     raise ValueError(f"series[{i}] has no power_w: the fit needs measured power")
+            if self.speed_source == "speed":
+                for i, tr in enumerate(self.series):
+                    if tr.speed_mps is None:
+                        raise ValueError(
+                            f"series[{i}].speed_mps is missing: speed_source 'speed' needs "
+                            "the vehicle's speed channel in every series"
+                        )
+        elif self.speed_source == "speed":
+            raise ValueError(
+                "speed_source 'speed' applies to series; trials carry their mean speeds"
+            )
         return self
 
 
@@ -333,6 +356,11 @@ class CalibrationResponse(BaseModel):
         description="Fit residual per trial [W] (empty with series)"
     )
     method: Literal["means", "series"] = Field("means", description="Which data were fitted")
+    speed_source: Literal["gnss", "speed"] | None = Field(
+        None,
+        description='With series: where speed came from ("gnss" positions or the "speed" '
+        "channel); null with trials",
+    )
     parameters: dict[str, float | None] | None = Field(
         None, description="With series: every fitted parameter, in model units"
     )

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-__all__ = ["Document", "Store", "StoreError"]
+__all__ = ["Document", "Store", "StoreError", "VersionConflict"]
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS documents (
@@ -218,6 +218,7 @@ class Store:
         *,
         summary: dict | None = None,
         expected_version: int | None = None,
+        precondition: Callable[[int], bool] | None = None,
     ) -> Document:
         """Create or replace a document in one transaction.
 
@@ -232,6 +233,10 @@ class Store:
         expected_version : int, optional
             Replace only if the stored version equals this (0: only if absent); otherwise
             :class:`VersionConflict` is raised and nothing is written.
+        precondition : callable, optional
+            ``precondition(current_version) -> bool``, called inside the write transaction
+            with the stored version (0 when absent); ``False`` raises :class:`VersionConflict`
+            and nothing is written. Checked after ``expected_version``.
 
         Returns
         -------
@@ -240,16 +245,25 @@ class Store:
         """
 
         def op(conn):
-            if expected_version is not None:
-                row = conn.execute(
-                    "SELECT version FROM documents WHERE kind = ? AND id = ?", (kind, doc_id)
-                ).fetchone()
-                current = 0 if row is None else row[0]
-                if current != expected_version:
-                    raise VersionConflict(kind, doc_id, expected_version, current)
+            self._check_locked(conn, kind, doc_id, expected_version, precondition)
             return self._put_locked(conn, kind, doc_id, body, summary)
 
         return self._write(op)
+
+    @staticmethod
+    def _check_locked(conn, kind, doc_id, expected_version, precondition) -> int:
+        """The stored version (0 if absent) after checking the write's conditions."""
+        if expected_version is None and precondition is None:
+            return -1
+        row = conn.execute(
+            "SELECT version FROM documents WHERE kind = ? AND id = ?", (kind, doc_id)
+        ).fetchone()
+        current = 0 if row is None else int(row[0])
+        if expected_version is not None and current != expected_version:
+            raise VersionConflict(kind, doc_id, expected_version, current)
+        if precondition is not None and not precondition(current):
+            raise VersionConflict(kind, doc_id, None, current)
+        return current
 
     def update(
         self,
@@ -303,12 +317,41 @@ class Store:
         rows = self._read(" UNION ALL ".join([one] * len(keys)), params)
         return {(r[0], r[1]): r[2] for r in rows}
 
-    def delete(self, kind: str, doc_id: str) -> bool:
-        """Delete a document; ``True`` if it existed."""
+    def delete(
+        self,
+        kind: str,
+        doc_id: str,
+        *,
+        expected_version: int | None = None,
+        precondition: Callable[[int], bool] | None = None,
+        cascade: list[tuple[str, str]] | tuple = (),
+    ) -> bool:
+        """Delete a document in one transaction; ``True`` if it existed.
+
+        Parameters
+        ----------
+        kind, doc_id : str
+            Collection and key.
+        expected_version : int, optional
+            Delete only if the stored version equals this (0: only if absent, a no-op);
+            otherwise :class:`VersionConflict` is raised and nothing is deleted.
+        precondition : callable, optional
+            ``precondition(current_version) -> bool`` inside the transaction (0 when absent);
+            ``False`` raises :class:`VersionConflict` and nothing is deleted.
+        cascade : list of (str, str)
+            Dependent documents ``(kind, id)`` deleted in the same transaction (whether or
+            not the document itself existed), e.g. a network's observations.
+        """
 
         def op(conn):
+            self._check_locked(conn, kind, doc_id, expected_version, precondition)
             cur = conn.execute("DELETE FROM documents WHERE kind = ? AND id = ?", (kind, doc_id))
-            if cur.rowcount:
+            n = cur.rowcount
+            for k, i in cascade:
+                n += conn.execute(
+                    "DELETE FROM documents WHERE kind = ? AND id = ?", (k, i)
+                ).rowcount
+            if n:
                 self._next_revision(conn)
             return cur.rowcount > 0
 
@@ -360,12 +403,27 @@ class Store:
 
 
 class VersionConflict(StoreError):
-    """``expected_version`` did not match the stored version."""
+    """A write's ``expected_version`` or ``precondition`` did not hold.
 
-    def __init__(self, kind: str, doc_id: str, expected: int, current: int):
+    Attributes
+    ----------
+    expected : int or None
+        The expected version (``None`` when a precondition failed).
+    current : int
+        The stored version at the time of the write (0: absent).
+    """
+
+    def __init__(self, kind: str, doc_id: str, expected: int | None, current: int):
+        self.kind = kind
+        self.id = doc_id
         self.expected = expected
         self.current = current
-        super().__init__(f"{kind} {doc_id!r} is at version {current}, not the expected {expected}")
+        if expected is None:
+            state = "is absent" if current == 0 else f"is at version {current}"
+            msg = f"{kind} {doc_id!r} {state}: the write's precondition does not hold"
+        else:
+            msg = f"{kind} {doc_id!r} is at version {current}, not the expected {expected}"
+        super().__init__(msg)
 
 
 class _NullLock:
