@@ -76,6 +76,7 @@ _EXPORTS = {
     "PositionNoise": "noise",
     "estimate_position_noise": "noise",
     "auto_queue_size": "noise",
+    "reference_queue_size": "noise",
     "predicted_velocity_mse": "noise",
     "motion_power": "noise",
     "derivative_weights": "noise",

@@ -58,7 +58,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .velocity import _check_dt, optimal_weights, weights_variance_factor
+from .velocity import _check_dt, optimal_weights, velocity_series, weights_variance_factor
 
 
 def _positions_matrix(positions) -> np.ndarray:
@@ -589,3 +589,211 @@ def auto_queue_size(
         f"target_velocity_variance={target} cannot be met with {n} samples "
         f"(variance {noise.velocity_variance(n - 1):.3g} (m/s)^2 at Q={n - 1})"
     )
+
+
+# ------------------------------------------------------------------ reference-speed choice
+
+_GAP_TOLERANCE = 1e-3  # relative: a time step of dt * (1 +- this) continues a segment
+
+
+def _check_reference_speed(reference_speed, n: int) -> np.ndarray:
+    try:
+        r = np.asarray(reference_speed, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError("reference_speed must be a numeric one-dimensional array") from None
+    if r.ndim != 1:
+        raise ValueError(f"reference_speed must be one-dimensional, got shape {r.shape}")
+    if r.shape[0] != n:
+        raise ValueError(f"reference_speed has {r.shape[0]} samples but positions has {n}")
+    if not np.all(np.isfinite(r)):
+        bad = int(np.flatnonzero(~np.isfinite(r))[0])
+        raise ValueError(f"reference_speed contains NaN or infinite values (first at sample {bad})")
+    if np.any(r < 0):
+        bad = int(np.flatnonzero(r < 0)[0])
+        raise ValueError(
+            f"reference_speed must be a speed over ground >= 0 [m/s]; {r[bad]!r} at sample {bad}"
+        )
+    return r
+
+
+def _check_queue_list(qs) -> list[int]:
+    try:
+        items = list(qs)
+    except TypeError:
+        raise ValueError(f"qs must be an iterable of positive integers, got {qs!r}") from None
+    if not items:
+        raise ValueError("qs must be a non-empty iterable of positive integers, got none")
+    out = []
+    for q in items:
+        if isinstance(q, bool) or not isinstance(q, (int, np.integer)) or q < 1:
+            raise ValueError(f"qs must hold positive integers (queue sizes >= 1), got {q!r}")
+        out.append(int(q))
+    return sorted(set(out))
+
+
+def _reference_at_centre(r: np.ndarray, i: np.ndarray, Q: int) -> np.ndarray:
+    """The reference at the queue centre ``t_i - Q dt / 2`` with the same white-noise variance
+    for every ``Q`` (half of the reference's): the mean of the two samples around the centre
+    for odd ``Q``; weights ``(1, 4, 1) / 6`` about the centre sample for even ``Q``."""
+    if Q % 2:
+        c = i - (Q + 1) // 2
+        return 0.5 * (r[c] + r[c + 1])
+    c = i - Q // 2
+    return (r[c - 1] + 4.0 * r[c] + r[c + 1]) / 6.0
+
+
+def reference_queue_size(
+    positions,
+    dt,
+    reference_speed,
+    *,
+    qs=range(1, 21),
+    reference: str = "centre",
+    time_s=None,
+    epochs=None,
+) -> tuple[int, dict[int, float]]:
+    """Choose the queue size by an independent speed measurement (no noise model needed).
+
+    For each candidate ``Q`` the speed of the queue's velocity,
+    ``s_Q = |velocity_series(positions, dt, Q)|`` (the norm over the axes), is compared with
+    ``reference_speed`` (for instance the receiver's Doppler speed over ground, or an
+    on-board wheel speed) at the time the estimate refers to, and the ``Q`` of least RMS
+    difference is returned (the smallest ``Q`` on a tie)::
+
+        Q* = argmin_Q  mean_i (s_Q,i - r~_Q,i)^2
+
+    over the epochs ``i`` where every candidate's full queue exists (``i >= max(qs)`` within
+    one gap-free run of samples), the same epochs for every ``Q``.
+
+    **Why it lands on the best Q.** Write the reference as ``r = v + d`` and the estimate as
+    ``s_Q = v + e_Q`` (``v`` the true speed). If the reference error ``d`` is independent of
+    the estimate error ``e_Q`` (which comes from the position errors) and has zero mean,
+
+        E[(s_Q - r)^2] = E[e_Q^2] + E[d^2] = MSE(Q) + var(d),
+
+    and ``var(d)`` does not depend on ``Q``: the minimiser is the MSE-optimal queue, noise
+    against lag, with no model of either. A correlation between ``d`` and the position error
+    (a receiver that derives its speed from the same positions) breaks this.
+
+    **Same reference noise for every Q.** At the queue centre ``t_i - Q dt / 2`` the reference
+    is needed between samples for odd ``Q``. Linear interpolation (the mean of the two
+    neighbours) halves a white reference noise for odd ``Q`` only, which would favour odd
+    queues by ``var(d) / 2`` (0.008 (m/s)^2 on a phone with 0.13 m/s Doppler noise, as large
+    as the MSE differences near the optimum). So even ``Q`` use the weights ``(1, 4, 1) / 6``
+    about the centre sample, which have the same sum of squares, 1/2: the white part of
+    ``var(d)`` is the same for every ``Q``. The cost is a curvature error of the reference of
+    ``r'' dt^2 / 6`` (even) against ``r'' dt^2 / 8`` (odd), ``r''`` the speed's second
+    derivative. ``reference="newest"`` compares at the newest sample ``t_i`` itself (no
+    interpolation).
+
+    **A reference biased by a constant factor**, ``r = c v + d``, gives
+
+        E[(s_Q - r)^2] = MSE(Q) + 2 (1 - c) E[e_Q v] + (1 - c)^2 E[v^2] + var(d),
+
+    so the choice minimises ``MSE(Q) + 2 (1 - c) E[e_Q v]`` instead. In the plane,
+    ``e_Q ~ n_par + n_perp^2 / (2 v) + b_Q`` (velocity noise along and across the track,
+    model error ``b_Q``), so ``E[e_Q v] ~ sigma_Q^2 / 2 + E[b_Q v]`` with ``sigma_Q^2`` the
+    velocity noise variance per axis; at the centre ``b_Q = f_Q j``,
+    ``f_Q = dt^2 (3 Q^2 + 6 Q - 4) / 120`` and, for a stationary motion,
+    ``E[j v] = -E[a^2]``. The criterion becomes about
+
+        (2 - c) sigma_Q^2 + f_Q^2 E[j^2] - 2 (1 - c) f_Q E[a^2]:
+
+    a reference reading low (``c < 1``) weighs the noise more and rewards the lag term, both
+    towards longer queues; one reading high, towards shorter. With the white part alone
+    (``sigma_Q^2 ~ Q^-3``, ``f_Q^2 ~ Q^4``) the noise weight moves the optimum as
+    ``(2 - c)^(1/7)``, under 1 % for ``|1 - c| <= 5 %``; the ``E[a^2]`` term is of relative
+    size ``2 |1 - c| E[a^2] / (f_Q E[j^2])`` against the lag term and dominates on smooth
+    drives. The tests measure the whole effect: with ``c = 0.95`` or ``1.05`` on a simulated
+    drive the chosen queue's true RMSE stays within a few percent of the best.
+    A constant offset ``r = v + b`` adds ``-2 b E[e_Q]``, with ``E[e_Q] ~ E[sigma_Q^2 / (2 v)]``
+    the norm's noise bias: small unless the vehicle is often near standstill.
+
+    Parameters
+    ----------
+    positions : array_like
+        Positions, shape ``(n,)`` or ``(n, d)`` (each column one axis, e.g. East and North),
+        oldest first, sampled every ``dt`` (except at the gaps of ``time_s``) [m].
+    dt : float
+        Sampling interval [s].
+    reference_speed : array_like
+        Independent speed measurement at the same sample times, shape ``(n,)``, each
+        ``>= 0`` [m/s].
+    qs : iterable of int
+        Candidate queue sizes, each ``>= 1`` [-].
+    reference : {"centre", "newest"}
+        Time each estimate is compared at: its effective time, the queue centre
+        ``t_i - Q dt / 2`` (the least-squares slope's, where it has no lag), or the newest
+        sample ``t_i``.
+    time_s : array_like, optional
+        Sample times, shape ``(n,)``, strictly increasing [s]. Steps other than ``dt``
+        (within 0.1 %) are gaps: each gap-free run is processed on its own and no queue
+        straddles a gap. Default: no gaps.
+    epochs : array_like of bool, optional
+        Shape ``(n,)``: epochs that may be scored (e.g. inside another record's span); only
+        these, among the epochs with every candidate's full queue, are used.
+
+    Returns
+    -------
+    Q : int
+        The chosen queue size [-].
+    rms_by_q : dict of int to float
+        RMS difference between each candidate's speed and the reference [m/s].
+
+    Raises
+    ------
+    ValueError
+        For a bad ``positions`` / ``dt`` / ``reference_speed`` (length, NaN, a negative
+        speed), empty ``qs`` or a queue below 1, a bad ``reference``, ``time_s`` or
+        ``epochs``, or when no epoch has the full queue of ``max(qs)``.
+    """
+    x = _positions_matrix(positions)
+    dt = _check_dt(dt)
+    n = x.shape[0]
+    r = _check_reference_speed(reference_speed, n)
+    q_list = _check_queue_list(qs)
+    if reference not in ("centre", "newest"):
+        raise ValueError(f"reference must be 'centre' or 'newest', got {reference!r}")
+    if time_s is None:
+        cuts = np.empty(0, dtype=int)
+    else:
+        from .velocity import _check_times
+
+        t = _check_times(time_s, n)
+        cuts = np.flatnonzero(np.abs(np.diff(t) - dt) > _GAP_TOLERANCE * dt) + 1
+    if epochs is None:
+        allowed = np.ones(n, dtype=bool)
+    else:
+        allowed = np.asarray(epochs)
+        if allowed.dtype != bool or allowed.shape != (n,):
+            raise ValueError(
+                f"epochs must be a boolean array of shape ({n},), got dtype {allowed.dtype} "
+                f"and shape {allowed.shape}"
+            )
+    top = q_list[-1]
+    segments = [s for s in np.split(np.arange(n), cuts) if s.size > top]
+    if not segments:
+        raise ValueError(
+            f"positions has no run of {top + 1} gap-free samples (n = {n}): the largest queue "
+            f"max(qs) = {top} needs at least {top + 1}"
+        )
+    sq = dict.fromkeys(q_list, 0.0)
+    count = 0
+    for s in segments:
+        i = np.arange(top, s.size)
+        i = i[allowed[s][i]]
+        if i.size == 0:
+            continue
+        count += i.size
+        rs = r[s]
+        for Q in q_list:
+            v = velocity_series(x[s], dt, Q)[i]
+            speed = np.sqrt(np.einsum("ij,ij->i", v, v))
+            ref = rs[i] if reference == "newest" else _reference_at_centre(rs, i, Q)
+            diff = speed - ref
+            sq[Q] += float(diff @ diff)
+    if count == 0:
+        raise ValueError("epochs leaves no epoch with the full queue of max(qs) to score")
+    rms_by_q = {Q: float(np.sqrt(sq[Q] / count)) for Q in q_list}
+    best = min(q_list, key=lambda q: (rms_by_q[q], q))
+    return best, rms_by_q
