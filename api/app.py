@@ -12,7 +12,14 @@ Errors have one shape everywhere, ``{"detail": [{"loc": [...], "msg": "...", "ty
 - 413: the body exceeds ``max_body_bytes`` or a trace exceeds ``max_trace_points``;
 - 401: a write without the API key when one is configured (``X-API-Key: KEY`` or
   ``Authorization: Bearer KEY``);
-- 415: a body that is neither JSON nor (for estimates) multipart form data.
+- 415: a body that is neither JSON nor (for estimates) multipart form data;
+- 412: ``If-Match`` / ``If-None-Match`` does not hold for a stored network or vehicle (PUT,
+  DELETE); ``loc`` names the header, ``msg`` the expected and the stored version.
+
+Stored networks and vehicles carry their version as a strong ``ETag`` (``"3"``) on GET and PUT;
+``If-Match: "3"`` makes a PUT or DELETE conditional on that version (``*``: on existence),
+``If-None-Match: *`` makes a PUT create-only, and ``If-None-Match`` on GET answers 304 when
+the version is unchanged. The check and the write are one store transaction.
 
 Planner exceptions are mapped to HTTP here and nowhere else. Stored networks are parsed and
 indexed once, on write or on first use, and kept in memory keyed by their store revision, so a
@@ -862,7 +869,9 @@ def create_app(
             "calibration of the tractive model, and stored networks and vehicles.\n\n"
             'Errors: `{"detail": [{"loc": [...], "msg": "...", "type": "..."}]}` '
             "with 422 (invalid field, unknown node or terrain), 404 (unknown id), 413 (too "
-            "large), 401 (write without the API key)."
+            "large), 401 (write without the API key), 412 (If-Match / If-None-Match does not "
+            'hold).\n\nStored networks and vehicles carry their version as `ETag: "3"`; send '
+            'it back as `If-Match: "3"` to write or delete only that version.'
         ),
         separate_input_output_schemas=False,
     )
@@ -1245,7 +1254,9 @@ def create_app(
         summary="Identify Km, Kv and Kt per terrain from trials",
     )
     def post_calibration(req: s.CalibrationRequest, request: Request):
-        """Trials with electrical monitoring (per-trial mean speed and power, by terrain) ->
+        """Trials with electrical monitoring (per-trial mean speed and power, by terrain), or
+        recorded drives (``series``) with measured power and speed from the positions
+        (``speed_source: "gnss"``) or from each drive's ``speed_mps`` channel (``"speed"``) ->
         vehicle parameters with 95 % confidence intervals, optionally stored as a vehicle
         (``store_as``; a write, so it needs the API key when one is configured)."""
         if req.store_as is not None:
