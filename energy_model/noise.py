@@ -631,15 +631,30 @@ def _check_queue_list(qs) -> list[int]:
     return sorted(set(out))
 
 
+# Reference kernels at the queue centre: exact for cubic motion (zero second moment) and of
+# the same white-noise gain sum(w^2) = 41/64 for odd and even Q (module function docstring).
+_ODD_OFFSETS = np.array([-1, 0, 1, 2])  # samples about c = i - (Q + 1) // 2 (centre c + 1/2)
+_ODD_KERNEL = np.array([-1.0, 9.0, 9.0, -1.0]) / 16.0  # cubic interpolation at the midpoint
+_EVEN_OFFSETS = np.array([-2, -1, 0, 1, 2])  # samples about the centre sample c = i - Q / 2
+_C2 = (-12.0 + np.sqrt(144.0 - 280.0 * 23.0 / 64.0)) / 140.0
+_EVEN_KERNEL = np.array([_C2, -4.0 * _C2, 1.0 + 6.0 * _C2, -4.0 * _C2, _C2])
+
+
+def _centre_span(Q: int) -> tuple[int, int]:
+    """Samples needed before and after the newest sample ``i`` by the queue of ``Q`` and its
+    centre kernel: ``(back, ahead)`` [samples]."""
+    h = (Q + 1) // 2 if Q % 2 else Q // 2
+    return max(Q, h + (1 if Q % 2 else 2)), max(0, 2 - h)
+
+
 def _reference_at_centre(r: np.ndarray, i: np.ndarray, Q: int) -> np.ndarray:
-    """The reference at the queue centre ``t_i - Q dt / 2`` with the same white-noise variance
-    for every ``Q`` (half of the reference's): the mean of the two samples around the centre
-    for odd ``Q``; weights ``(1, 4, 1) / 6`` about the centre sample for even ``Q``."""
+    """The reference at the queue centre ``t_i - Q dt / 2``, by a kernel exact for a cubic
+    and of white-noise gain 41/64 whatever the parity of ``Q`` [m/s]."""
     if Q % 2:
-        c = i - (Q + 1) // 2
-        return 0.5 * (r[c] + r[c + 1])
-    c = i - Q // 2
-    return (r[c - 1] + 4.0 * r[c] + r[c + 1]) / 6.0
+        c, offsets, kernel = i - (Q + 1) // 2, _ODD_OFFSETS, _ODD_KERNEL
+    else:
+        c, offsets, kernel = i - Q // 2, _EVEN_OFFSETS, _EVEN_KERNEL
+    return r[c[:, None] + offsets] @ kernel
 
 
 def reference_queue_size(
@@ -663,7 +678,8 @@ def reference_queue_size(
         Q* = argmin_Q  mean_i (s_Q,i - r~_Q,i)^2
 
     over the epochs ``i`` where every candidate's full queue exists (``i >= max(qs)`` within
-    one gap-free run of samples), the same epochs for every ``Q``.
+    one gap-free run of samples) and the reference samples its centre kernel needs (for
+    ``Q <= 2`` one sample after ``t_i``), the same epochs for every ``Q``.
 
     **Why it lands on the best Q.** Write the reference as ``r = v + d`` and the estimate as
     ``s_Q = v + e_Q`` (``v`` the true speed). If the reference error ``d`` is independent of
@@ -675,16 +691,20 @@ def reference_queue_size(
     against lag, with no model of either. A correlation between ``d`` and the position error
     (a receiver that derives its speed from the same positions) breaks this.
 
-    **Same reference noise for every Q.** At the queue centre ``t_i - Q dt / 2`` the reference
-    is needed between samples for odd ``Q``. Linear interpolation (the mean of the two
-    neighbours) halves a white reference noise for odd ``Q`` only, which would favour odd
-    queues by ``var(d) / 2`` (0.008 (m/s)^2 on a phone with 0.13 m/s Doppler noise, as large
-    as the MSE differences near the optimum). So even ``Q`` use the weights ``(1, 4, 1) / 6``
-    about the centre sample, which have the same sum of squares, 1/2: the white part of
-    ``var(d)`` is the same for every ``Q``. The cost is a curvature error of the reference of
-    ``r'' dt^2 / 6`` (even) against ``r'' dt^2 / 8`` (odd), ``r''`` the speed's second
-    derivative. ``reference="newest"`` compares at the newest sample ``t_i`` itself (no
-    interpolation).
+    **Same reference noise and no smoothing error, for every Q.** At the queue centre
+    ``t_i - Q dt / 2`` the reference is needed between two samples for odd ``Q``. Linear
+    interpolation (the mean of the two neighbours) would halve a white reference noise for
+    odd ``Q`` only and favour odd queues by ``var(d) / 2`` (0.008 (m/s)^2 on a phone with
+    0.13 m/s Doppler noise, as large as the MSE differences near the optimum); it would also
+    smooth the reference like the estimate, an error ``r'' dt^2 / 8`` correlated with the
+    estimate's own lag error ``f_Q r''`` (below), which hides part of the lag of long queues.
+    So the reference at the centre ``r~`` is a kernel exact for cubics (zero second moment)
+    with the same white-noise gain ``sum(w^2) = 41/64`` for both parities:
+    ``(-1, 9, 9, -1) / 16`` on the four samples around the centre (cubic interpolation) for
+    odd ``Q``; ``(c2, -4 c2, 1 + 6 c2, -4 c2, c2)``, ``c2 = (-12 + sqrt(43.375)) / 140
+    = -0.0387``, on the five samples about the centre sample for even ``Q``. The criterion is
+    then ``MSE(Q) + (41/64) var(d)`` for a white reference error, whatever ``Q``.
+    ``reference="newest"`` compares at the newest sample ``t_i`` itself (no kernel).
 
     **A reference biased by a constant factor**, ``r = c v + d``, gives
 
@@ -704,8 +724,9 @@ def reference_queue_size(
     (``sigma_Q^2 ~ Q^-3``, ``f_Q^2 ~ Q^4``) the noise weight moves the optimum as
     ``(2 - c)^(1/7)``, under 1 % for ``|1 - c| <= 5 %``; the ``E[a^2]`` term is of relative
     size ``2 |1 - c| E[a^2] / (f_Q E[j^2])`` against the lag term and dominates on smooth
-    drives. The tests measure the whole effect: with ``c = 0.95`` or ``1.05`` on a simulated
-    drive the chosen queue's true RMSE stays within a few percent of the best.
+    drives. Measured on simulated 1 Hz drives (tests): with ``c = 0.95`` or ``1.05`` the
+    choice is the minimiser of ``MSE(Q) + 2 (1 - c) E[e_Q v]``, one queue longer (low
+    reference) or shorter (high) than the best at most, at a true RMSE up to 7 % above it.
     A constant offset ``r = v + b`` adds ``-2 b E[e_Q]``, with ``E[e_Q] ~ E[sigma_Q^2 / (2 v)]``
     the norm's noise bias: small unless the vehicle is often near standstill.
 
@@ -771,16 +792,22 @@ def reference_queue_size(
                 f"and shape {allowed.shape}"
             )
     top = q_list[-1]
-    segments = [s for s in np.split(np.arange(n), cuts) if s.size > top]
+    if reference == "centre":
+        spans = [_centre_span(Q) for Q in q_list]
+        back, ahead = max(b for b, _ in spans), max(a for _, a in spans)
+    else:
+        back, ahead = top, 0
+    need = back + ahead + 1
+    segments = [s for s in np.split(np.arange(n), cuts) if s.size >= need]
     if not segments:
         raise ValueError(
-            f"positions has no run of {top + 1} gap-free samples (n = {n}): the largest queue "
-            f"max(qs) = {top} needs at least {top + 1}"
+            f"positions has no run of {need} gap-free samples (n = {n}): the largest queue "
+            f"max(qs) = {top} and the reference kernel need at least {need}"
         )
     sq = dict.fromkeys(q_list, 0.0)
     count = 0
     for s in segments:
-        i = np.arange(top, s.size)
+        i = np.arange(back, s.size - ahead)
         i = i[allowed[s][i]]
         if i.size == 0:
             continue
