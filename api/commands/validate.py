@@ -19,6 +19,11 @@ DESCRIPTION = """\
       "worst_accuracy_pct", ...}}, ...}; --plot writes predicted vs measured (PNG).
       Takes a few minutes on all 104 trips; --trips N uses the first N.
 
+  evplan validate motives --data DIR --model-study --json
+      The same folds for model variants (regeneration fade or cap, a moving-only load,
+      trip-energy calibration objectives, an ambient-temperature climate load) with CAN
+      speed and GNSS kinematics, plus the in-sample ceiling of the model family.
+
   evplan validate gsdc --data DIR --json
       Speed error of the estimators on the GSDC phone drives against the SPAN reference.
 
@@ -42,6 +47,11 @@ def add_arguments(parser) -> None:
     )
     parser.add_argument("--plot", metavar="PATH", default=None, help="PNG of the results")
     parser.add_argument("--full", action="store_true", help="include per-trip rows in JSON")
+    parser.add_argument(
+        "--model-study",
+        action="store_true",
+        help="cross-validate model variants instead of the pipeline (motives)",
+    )
 
 
 _ENV = {"motives": "EVPLAN_MOTIVES", "gsdc": "EVPLAN_GSDC"}
@@ -71,6 +81,8 @@ def _run_motives(args, d: Path) -> int:
     ids = None
     if args.trips is not None:
         ids = list(list_motives_trips(d))[: args.trips]
+    if args.model_study:
+        return _run_model_study(args, d, ids)
     result = validate_motives(
         d,
         folds=args.folds,
@@ -107,6 +119,42 @@ def _run_motives(args, d: Path) -> int:
         )
     if args.plot:
         print(f"plot written to {args.plot}")
+    return 0
+
+
+def _run_model_study(args, d: Path, ids) -> int:
+    from energy_model.model_study import run_model_study
+
+    result = run_model_study(
+        d,
+        folds=args.folds,
+        seed=args.seed,
+        trip_ids=ids,
+        progress=None if args.json else _progress,
+    )
+    if args.json:
+        print(json.dumps(result))
+        return 0
+    print(f"{result['trips']} trips, {result['folds']} folds (seed {result['seed']})")
+    print("accuracy median / mean / worst [%], cross-validated")
+    print(f"{'variant':26s} {'can_speed':>22s} {'gnss_proposed':>22s}")
+
+    def fmt(s):
+        return (
+            f"{s['median_accuracy_pct']:6.2f} {s['mean_accuracy_pct']:6.2f} "
+            f"{s['worst_accuracy_pct']:6.2f}"
+        )
+
+    for name, by_src in result["cross_validated"].items():
+        print(f"{name:26s} {fmt(by_src['can_speed']):>22s} {fmt(by_src['gnss_proposed']):>22s}")
+    for name, by_src in result["in_sample_ceiling"].items():
+        label = f"ceiling {name}"
+        print(f"{label:26s} {fmt(by_src['can_speed']):>22s} {fmt(by_src['gnss_proposed']):>22s}")
+    off = result["trip_offset_w"]
+    print(
+        f"trip-level mean power error of the baseline (CAN speed): std {off['std']:.0f} W, "
+        f"10-90 % {off['p10']:.0f} to {off['p90']:.0f} W"
+    )
     return 0
 
 
