@@ -166,7 +166,7 @@ def _study_pair(
     from scipy.signal import savgol_filter
 
     from .gnss import geodetic_to_enu, ground_speed
-    from .noise import auto_queue_size
+    from .noise import auto_queue_size, reference_queue_size
     from .velocity import two_point_velocity, velocity_series
 
     phone = _read_cached(phone_path)
@@ -254,25 +254,28 @@ def _study_pair(
     results["auto_variance"]["q"] = int(q_var)
 
     # Automatic Q from the phone log alone, referenced to its own Doppler speed: the Q whose
-    # speed is closest (RMS) to the RMC speed over ground at the estimate's effective time.
-    q_doppler = None
-    if "speed_mps" in phone.channels:
-        rmc = phone.channels["speed_mps"]
-        gap = {}
-        for q in qs:
-            speed = methods[f"proposed_q{q}"][0]
-            te = t[common] - q * dt / 2.0
-            diff = speed[common] - np.interp(te, t, rmc)
-            gap[q] = float(np.sqrt(np.mean(diff * diff)))
-        q_doppler = min(qs, key=lambda q: gap[q])
+    # speed is closest (RMS) to the RMC speed over ground at the estimate's effective time
+    # (energy_model.noise.reference_queue_size), on the scored epochs.
+    q_doppler, doppler_rms = None, None
+    rmc = phone.channels.get("speed_mps")
+    if rmc is not None and np.all(np.isfinite(rmc)) and np.all(rmc >= 0):
+        q_doppler, doppler_rms = reference_queue_size(
+            P, dt, rmc, qs=qs, reference="centre", time_s=t, epochs=common
+        )
         results["auto_doppler"] = {
             **results[f"proposed_q{q_doppler}"],
             "q": int(q_doppler),
-            "rms_difference_to_doppler_mps": gap[q_doppler],
+            "rms_difference_to_doppler_mps": doppler_rms[q_doppler],
         }
 
     best_q = min(qs, key=lambda q: results[f"proposed_q{q}"]["rmse_mps"])
     best = results[f"proposed_q{best_q}"]["rmse_mps"]
+    # The check's automatic choice: referenced to the receiver's own speed when the log has
+    # one (unbiased for the MSE-optimal Q, no noise model), else the noise-only criterion.
+    if q_doppler is not None:
+        choice_source, choice = "reference_speed", results["auto_doppler"]
+    else:
+        choice_source, choice = f"noise_{criterion}", results["auto"]
     sg_names = [k for k in results if k.startswith("savgol_")]
     best_sg = min(sg_names, key=lambda k: results[k]["rmse_mps"]) if sg_names else None
 
@@ -329,6 +332,14 @@ def _study_pair(
             if q_doppler is not None
             else None
         ),
+        "auto_doppler_rms_by_q": (
+            {str(q): float(v) for q, v in doppler_rms.items()} if doppler_rms else None
+        ),
+        "auto_choice_source": choice_source,
+        "auto_choice_q": int(choice["q"]),
+        "auto_choice_rmse_mps": float(choice["rmse_mps"]),
+        "auto_choice_rmse_ratio_to_best": float(choice["rmse_mps"]) / best,
+        "auto_choice_within_10pct_of_best": bool(choice["rmse_mps"] <= 1.10 * best),
         "noise": {
             "sigma_white_m": float(noise.sigma_white_m),
             "random_walk_m2ps": float(noise.random_walk_m2ps),
@@ -516,6 +527,13 @@ def run_gsdc_check(data_dir, **kwargs) -> dict:
             "auto_doppler_q": r["auto_doppler_q"],
             "auto_doppler_rmse_ratio_to_best": r["auto_doppler_rmse_ratio_to_best"],
             "auto_doppler_within_10pct_of_best": r["auto_doppler_within_10pct_of_best"],
+            "auto_choice": {
+                "source": r["auto_choice_source"],
+                "q": r["auto_choice_q"],
+                "rmse_mps": r["auto_choice_rmse_mps"],
+                "rmse_ratio_to_best": r["auto_choice_rmse_ratio_to_best"],
+                "within_10pct_of_best": r["auto_choice_within_10pct_of_best"],
+            },
             "best_savgol": r["best_savgol"],
             "best_savgol_rmse_mps": m[r["best_savgol"]]["rmse_mps"] if r["best_savgol"] else None,
             "phone_rmc_rmse_mps": m.get("phone_rmc_speed", {}).get("rmse_mps"),
@@ -526,8 +544,30 @@ def run_gsdc_check(data_dir, **kwargs) -> dict:
             },
         }
     n = len(results)
+
+    def ratios(get):
+        vals = [get(r) for r in results.values()]
+        vals = [v for v in vals if v is not None]
+        return {
+            "pairs": len(vals),
+            "within_10pct_of_best": sum(v <= 1.10 for v in vals),
+            "mean_ratio_to_best": float(np.mean(vals)) if vals else None,
+            "max_ratio_to_best": float(np.max(vals)) if vals else None,
+        }
+
     summary = {
         "pairs": n,
+        # the check's automatic choice: reference-speed (RMC) choice where the log carries a
+        # receiver speed, else the noise-only choice; then each of the two on its own
+        "auto_choice": {
+            **ratios(lambda r: r["auto_choice"]["rmse_ratio_to_best"]),
+            "sources": {
+                src: sum(r["auto_choice"]["source"] == src for r in results.values())
+                for src in sorted({r["auto_choice"]["source"] for r in results.values()})
+            },
+        },
+        "auto_reference_speed": ratios(lambda r: r["auto_doppler_rmse_ratio_to_best"]),
+        "auto_noise_only": ratios(lambda r: r["auto_rmse_ratio_to_best"]),
         "proposed_best_beats_two_point": sum(
             r["best_rmse_mps"] < r["two_point_rmse_mps"] for r in results.values()
         ),
