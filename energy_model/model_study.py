@@ -32,13 +32,18 @@ auxiliary load ``P_aux``:
   ``temp_c``): ``P_aux = a0 + a_h max(0, 16 degC - T) + a_c max(0, T - 24 degC)``, heating
   and cooling loads. The thresholds are fixed a priori (comfort band), not fitted.
 
-Findings on the 104 trips (``evplan validate motives --model-study --json``; figures in the
-README): no variant moves the cross-validated median by more than its fold-to-fold noise
-(about 0.3 points); the per-trip residual of the baseline with CAN speed is a mean power
-error of about 240 W (standard deviation over trips), a trip-level offset that is not
-explained by speed, acceleration, grade or (beyond a little) temperature: cabin climate,
-passengers, wind. The in-sample ceiling of the GNSS pipeline is 96.7-97.4 % depending on
-the loss; cross-validated it is 96.2-96.8 %.
+Findings on the 104 trips (``evplan validate motives --model-study --json``, seed 0):
+
+* cross-validated median accuracy, CAN speed: 96.74-97.15 % over the variants (baseline
+  96.91); GNSS (the fixed setting of :func:`run_model_study`, vehicle calibrated on the GNSS
+  kinematics themselves): 96.18-96.86 % (baseline 96.82, but worst 84.84 %, against 96.23 and
+  87.29 for the delivered pipeline, whose vehicle is calibrated on CAN speed). No variant
+  moves the median by more than its fold-to-fold noise (about 0.3-0.5 points);
+* in-sample ceiling (calibrated on the scored trips, trip-energy objective): CAN speed 97.29 %
+  (squared loss) and 97.40 % (soft-L1); GNSS 96.81 % and 96.75 %;
+* the baseline's per-trip residual with CAN speed is a mean power offset with a standard
+  deviation of 239 W over trips (10-90 %: -227 to +269 W), not explained by speed,
+  acceleration, grade or, beyond a little, temperature: cabin climate, passengers, wind.
 """
 
 from __future__ import annotations
