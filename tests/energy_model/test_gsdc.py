@@ -15,6 +15,7 @@ import pytest
 from numpy.testing import assert_allclose
 
 from energy_model.gsdc import list_gsdc_pairs, run_gsdc_check, speed_error_study
+from energy_model.noise import reference_queue_size
 
 MTV1 = "2020-05-14-US-MTV-1"
 # README: speed from positions, bias and s.d. (m/s), per drive/phone
@@ -61,7 +62,9 @@ def test_one_drive_proposed_beats_two_point(one_drive):
 def test_one_drive_doppler_auto_q_lands_near_best(one_drive, gsdc_dir):
     """The automatic Q referenced to the phone's own Doppler speed: within 10 % of the best
     Q's RMSE; and it is computed from the phone log alone (recomputed here without the
-    reference, on a simpler epoch set: all full-queue epochs of the gap-free segments)."""
+    reference, on a simpler epoch set: all full-queue epochs of the gap-free segments, by
+    ``reference_queue_size`` and, on this phone the same, by plain linear interpolation of
+    the Doppler speed at the queue centre)."""
     m = one_drive["methods"]
     best = one_drive["best_rmse_mps"]
     q = one_drive["auto_doppler_q"]
@@ -87,6 +90,11 @@ def test_one_drive_doppler_auto_q_lands_near_best(one_drive, gsdc_dir):
             diffs.append(np.hypot(v[:, 0], v[:, 1]) - rmc)
         gaps[Q] = np.sqrt(np.mean(np.concatenate(diffs) ** 2))
     assert min(gaps, key=gaps.get) == q
+    q_lib, rms = reference_queue_size(
+        pos, 1.0, phone.channels["speed_mps"], qs=range(1, 11), time_s=phone.time_s
+    )
+    assert q_lib == q
+    assert rms[q] == pytest.approx(gaps[q], rel=0.1)
 
 
 def test_one_drive_alignment(one_drive):
@@ -138,9 +146,30 @@ def test_full_check_all_phones(full_check):
         cross = r["auto_cross_drive"]
         assert key.split("/")[0] not in cross["trained_on"]
         assert cross["within_10pct_of_best"] == (cross["rmse_ratio_to_best"] <= 1.10)
+        # the check's automatic choice: every phone log carries an RMC speed, so it is the
+        # reference-speed (Doppler) choice; the noise-only choice is reported beside it
+        choice = r["auto_choice"]
+        assert choice["source"] == "reference_speed", key
+        assert (
+            choice["q"]
+            == r["auto_doppler_q"]
+            == check["study"][key]["methods"]["auto_doppler"]["q"]
+        )
+        assert choice["rmse_ratio_to_best"] == pytest.approx(r["auto_doppler_rmse_ratio_to_best"])
+        assert choice["rmse_ratio_to_best"] <= 1.08, key
     s = check["summary"]
     assert s["proposed_best_beats_two_point"] == 4
     assert s["auto_doppler_within_10pct_of_best"] == 4
+    assert s["auto_choice"]["within_10pct_of_best"] == 4
+    assert s["auto_choice"]["sources"] == {"reference_speed": 4}
+    assert s["auto_choice"]["mean_ratio_to_best"] < 1.03
+    assert s["auto_reference_speed"] == {k: s["auto_choice"][k] for k in s["auto_reference_speed"]}
+    noise_only = [r["auto_rmse_ratio_to_best"] for r in check["results"].values()]
+    assert s["auto_noise_only"]["mean_ratio_to_best"] == pytest.approx(np.mean(noise_only))
+    assert s["auto_noise_only"]["within_10pct_of_best"] == s["auto_within_10pct_of_best"]
+    # on three of the four phones the reference-speed choice is the best Q itself
+    exact = [k for k, r in check["results"].items() if r["auto_choice"]["q"] == r["best_q"]]
+    assert len(exact) >= 3, exact
 
 
 # The least-predicted-MSE criterion was designed on this phone (and on simulated tracks);
@@ -216,15 +245,20 @@ def _coord(value: float, deg_digits: int, pos: str, neg: str) -> str:
     return f"{d:0{deg_digits}d}{(a - d) * 60.0:010.7f},{pos if value >= 0 else neg}"
 
 
-def _write_log(path, times, lat, lon):
+def _write_log(path, times, lat, lon, speed_mps=None):
+    """GGA + RMC log; the RMC speed field is 0.0 when ``speed_mps`` is None, or empty
+    (no speed channel) when ``speed_mps == "empty"``."""
     day = datetime(2021, 6, 1, tzinfo=timezone.utc)
     lines = []
-    for t, la, lo in zip(times, lat, lon, strict=True):
+    if speed_mps is None:
+        speed_mps = np.zeros(len(times))
+    for k, (t, la, lo) in enumerate(zip(times, lat, lon, strict=True)):
         stamp = day + timedelta(seconds=float(t))
         hms = stamp.strftime("%H%M%S") + f".{round(stamp.microsecond / 1e4):02d}"
         pos = f"{_coord(la, 2, 'N', 'S')},{_coord(lo, 3, 'E', 'W')}"
         lines.append(_sentence(f"GPGGA,{hms},{pos},1,10,0.9,10.0,M,-30.0,M,,"))
-        lines.append(_sentence(f"GPRMC,{hms},A,{pos},0.0,0.0,{stamp:%d%m%y},,,A"))
+        sog = "" if isinstance(speed_mps, str) else f"{speed_mps[k] / 0.514444:.3f}"
+        lines.append(_sentence(f"GPRMC,{hms},A,{pos},{sog},0.0,{stamp:%d%m%y},,,A"))
     path.write_text("\n".join(lines) + "\n")
 
 
@@ -274,6 +308,45 @@ def test_synthetic_drive_alignment_and_gaps(tmp_path):
             rtol=0.5,
             atol=2e-3,
         )
+
+
+def _synthetic_study(tmp_path, rmc, rng):
+    drive = tmp_path / "gsdc" / "2021-06-01-SYN"
+    drive.mkdir(parents=True)
+    t_ref = 36000.0 + np.arange(0, 700.0, 0.1)
+    lat, lon, _ = _drive(t_ref - 36000.0)
+    _write_log(drive / "SPAN_Phone_10Hz.nmea", t_ref, lat, lon)
+    t_ph = 36005.0 + np.arange(600.0)
+    lat, lon, speed = _drive(t_ph - 36000.0)
+    lat = lat + rng.normal(0, 0.3, lat.size) / 111_000.0
+    lon = lon + rng.normal(0, 0.3, lon.size) / (111_000.0 * np.cos(np.radians(37.0)))
+    sog = "empty" if rmc == "empty" else speed + rng.normal(0.0, 0.1, speed.size)
+    _write_log(drive / "Phone_chipset.nmea", t_ph, lat, lon, sog)
+    return speed_error_study(tmp_path / "gsdc", qs=range(1, 9), target_grid=())[
+        "2021-06-01-SYN/Phone"
+    ]
+
+
+@pytest.mark.parametrize("rmc", ["doppler", "empty"])
+def test_automatic_choice_falls_back_to_noise_only(tmp_path, rmc):
+    """With a receiver speed in the log the check's automatic choice is the reference-speed
+    one; without (empty RMC speed fields) it is the noise-only MSE choice."""
+    r = _synthetic_study(tmp_path, rmc, np.random.default_rng(5))
+    m = r["methods"]
+    if rmc == "empty":
+        assert "phone_rmc_speed" not in m and "auto_doppler" not in m
+        assert r["auto_doppler_q"] is None and r["auto_doppler_rms_by_q"] is None
+        assert r["auto_choice_source"] == "noise_mse"
+        assert r["auto_choice_q"] == r["auto_q"]
+        assert r["auto_choice_rmse_ratio_to_best"] == pytest.approx(r["auto_rmse_ratio_to_best"])
+    else:
+        assert r["auto_choice_source"] == "reference_speed"
+        assert r["auto_choice_q"] == r["auto_doppler_q"] == m["auto_doppler"]["q"]
+        rms = r["auto_doppler_rms_by_q"]
+        assert set(rms) == {str(q) for q in range(1, 9)}
+        assert min(rms, key=rms.get) == str(r["auto_doppler_q"])
+        # steady acceleration, white noise: the longest queue is best; the choice is near it
+        assert r["auto_choice_rmse_ratio_to_best"] <= 1.05
 
 
 def test_bad_input(tmp_path, gsdc_dir):
