@@ -33,17 +33,23 @@ The model sees the vehicle only through these combinations:
 * ``regen_efficiency`` is identifiable from the braking samples (the ratio of recovered to
   modelled negative power); on a dynamometer with no grade it is well determined.
 
-Confidence intervals are 95 % Student-t intervals from a cluster-robust (sandwich)
-covariance with one cluster per trip or test:
-``C = (J^T J)^-1 (sum_c J_c^T r_c r_c^T J_c) (J^T J)^-1 * G/(G-1)``. Samples within a trip
-are strongly autocorrelated, so the naive ``s^2 (J^T J)^-1`` would be far too narrow;
-clustering by trip treats trips as the independent units. The critical value is the t
-quantile with ``G - 1`` degrees of freedom (2.26 for 10 trips), not the normal 1.96: with
-few clusters the sandwich underestimates the spread, and normal intervals covered the truth
-in only 75-90 % of simulated calibrations on 10 drives (t intervals: 92-100 %;
-tests/energy_model/test_calibration.py checks the coverage by Monte Carlo). With fewer
-clusters than parameters + 2 the naive covariance is used (t with ``n - k`` degrees of
-freedom) and flagged.
+Confidence intervals are 95 % Student-t intervals from a cluster-robust covariance with one
+cluster per trip or test. Samples within a trip are strongly autocorrelated, so the naive
+``s^2 (J^T J)^-1`` would be far too narrow; clustering by trip treats trips as the
+independent units. With ``A = J^T J``, ``A_c = J_c^T J_c`` and ``u_c = J_c^T r_c`` the
+covariance is the CR3 (jackknife) form
+
+    ``C = (G-1)/G * sum_c (A - A_c)^-1 u_c u_c^T (A - A_c)^-1``,
+
+each trip's score taken with that trip left out (the leverage-corrected residual
+``(I - H_cc)^-1 r_c`` through the Woodbury identity). The plain sandwich
+``A^-1 (sum_c u_c u_c^T) A^-1 G/(G-1)`` is biased low with few trips per parameter. The
+critical value is the t quantile with ``G - 1`` degrees of freedom (2.26 for 10 trips), not
+the normal 1.96. Monte Carlo, 80 simulated calibrations of 8 and of 10 drives of 300 s
+(exact speed, 200 W power noise): per-parameter coverage 0.93-0.99 (plain sandwich with t:
+0.91-0.99; normal intervals: 0.75-0.90); tests/energy_model/test_calibration.py checks it.
+With fewer clusters than parameters + 2 the naive covariance is used (t with ``n - k``
+degrees of freedom) and flagged.
 
 Speed from positions (errors in variables)
 ------------------------------------------
@@ -419,12 +425,21 @@ def calibrate(
     except np.linalg.LinAlgError:
         bread = np.linalg.pinv(J.T @ J)
     if G >= k + 2:
-        meat = np.zeros((k, k))
+        # CR3 (jackknife) cluster-robust covariance: the score of cluster g is taken with
+        # that cluster left out of the fit, (A - A_g)^-1 u_g with A = J^T J, A_g = J_g^T J_g
+        # and u_g = J_g^T r_g (the leverage-corrected residual (I - H_gg)^-1 r_g through the
+        # Woodbury identity), and C = (G-1)/G sum_g (A - A_g)^-1 u_g u_g^T (A - A_g)^-1.
+        A = J.T @ J
+        cov = np.zeros((k, k))
         for j in range(G):
             sel = cluster == j
-            g = J[sel].T @ r[sel]
-            meat += np.outer(g, g)
-        cov = bread @ meat @ bread * (G / (G - 1.0))
+            Jg = J[sel]
+            try:
+                step = np.linalg.solve(A - Jg.T @ Jg, Jg.T @ r[sel])
+            except np.linalg.LinAlgError:
+                step = np.linalg.pinv(A - Jg.T @ Jg) @ (Jg.T @ r[sel])
+            cov += np.outer(step, step)
+        cov *= (G - 1.0) / G
         ci_method = "cluster-robust"
     else:
         cov = bread * float(r @ r) / max(1, r.size - k)
