@@ -31,10 +31,12 @@ Method
      smallest Q whose predicted noise variance meets ``target_velocity_variance``; noise from
      straight-line fits), the behaviour before the MSE criterion;
    * ``auto_doppler``: ``velocity_series`` at the Q of ``qs`` whose speed is closest (RMS)
-     to the phone's own RMC speed over ground (a Doppler measurement, independent of the
-     positions) at the estimate's effective time: an automatic choice from the phone log
-     alone, which trades noise against lag as the error against the truth does, provided the
-     Doppler error is independent of the position error;
+     to the phone's own RMC speed over ground (a Doppler measurement) at the estimate's
+     effective time, on the scored epochs (:func:`energy_model.noise.
+     reference_queue_size`; the RMC speed at the queue centre by kernels exact for cubics
+     with the same white-noise gain for odd and even Q). If the Doppler error ``d`` is
+     independent of the estimate's error, ``E|v_hat - v_dop|^2 = MSE(Q) + var(d)``: the
+     MSE-optimal Q, from the phone log alone and without a noise model;
    * ``phone_rmc_speed``: the phone's own RMC speed over ground (Doppler), for context.
 
 4. **Time alignment.** Times are UTC from the logs (the README finds the phone stamps within
@@ -52,6 +54,50 @@ Method
    window (up to the longest used) lies inside one gap-free segment and whose time lies within
    the reference. ``rmse_mps`` and ``bias_mps`` (mean of estimate minus reference) over them,
    standstill included; ``rmse_moving_mps`` where the reference speed exceeds 1 m/s.
+
+7. **The automatic choice of the check** (``auto_choice`` of :func:`run_gsdc_check`) is the
+   reference-speed choice ``auto_doppler`` when the phone log carries a receiver speed (RMC
+   speed over ground on every fix), otherwise the noise-only choice ``auto``
+   (``criterion="mse"``); the summary reports it and each of the two on its own
+   (``auto_reference_speed``, ``auto_noise_only``).
+
+Figures (``run_gsdc_check`` on the four phones, Q = 1..20; RMSE ratio to the best Q):
+
+======================  ======  =========================  ==========================
+drive / phone           best Q  reference speed: Q, ratio  noise-only (mse): Q, ratio
+======================  ======  =========================  ==========================
+MTV-1 Pixel 4 XL Mod.   4       4, 1.000                   3, 1.049
+MTV-1 Pixel 4           5       5, 1.000                   9, 1.659
+MTV-2 Pixel 4 XL        13      9, 1.072                   16, 1.018
+MTV-2 Pixel 4           6       6, 1.000                   9, 1.173
+======================  ======  =========================  ==========================
+
+With plain linear interpolation of the RMC speed at the queue centre the reference-speed
+choice was 5, 5, 9, 5 (ratios 1.035, 1.000, 1.072, 1.006): interpolation halves a white
+Doppler noise for odd Q only, which favoured odd queues (the RMS difference zig-zagged with
+the parity of Q). On the MTV-2 Pixel 4 XL the independence assumption fails: its RMC speed
+error (0.71 m/s RMS against SPAN, the largest of the four) correlates with the queue's
+speed error (correlation 0.5-0.6; ``E[e d]`` falls from 0.41 to 0.25 (m/s)^2 between Q = 5
+and 13), so ``-2 E[e d]`` favours short queues and the choice stops at 9 against a best of 13.
+
+**Why the noise-only choice overshoots on the Pixel 4 phones** (MTV-1: 9 against 5; MTV-2: 9
+against 6). Compared with the truth-derived position error (phone fix minus SPAN at the fix
+time, longest gap-free segment): (a) the noise model over-predicts the velocity noise of the
+queues. The fit reads the phone error as a pure random walk (MTV-1 Pixel 4: ``sigma_w = 0``,
+``q = 0.197 m^2/s``; the same estimator on the true error gives 0.13 m and 0.133 m^2/s, so
+the estimate is consistent), but the error's steps are negatively correlated (lag 1: -0.24,
+lag 2: -0.40; 0 for a random walk), so the actual velocity noise variance of the queue falls
+much faster: per axis 0.0054 against 0.042 (m/s)^2 predicted at Q = 5, 0.0013 against 0.024
+at Q = 9. (b) The predicted model (lag/curvature) error is too flat: the jerk power measured
+by cubic fits over ``Q + 2`` samples falls as the window grows, and the running maximum holds
+it at 0.0275 (m/s)^2 for Q = 3..8, against a truth-derived model error (true MSE minus actual
+noise) of 0.017 at Q = 5 and 0.061 at Q = 9. (b) decides: with the predicted noise and the
+truth-derived model error the MSE minimiser would be the best Q on both Pixel 4 phones (5 and
+6), with the actual noise and the predicted model error it would still be 8. No fix from the
+trace alone was found that holds on all four phones: measuring the motion power at one fixed
+fine window (6-7 samples) instead brings both Pixel 4 phones within 4 % but sends the MTV-2
+Pixel 4 XL (white error of 0.95 m) from 1.02 to 1.5-1.7. Hence the reference speed as the
+automatic choice wherever the log has one.
 
 A Savitzky-Golay filter of order 1 or 2 with an odd window ``Q+1``, evaluated at the window
 centre, *is* the proposed estimator (the least-squares slope; the quadratic term is even and
@@ -487,7 +533,9 @@ def run_gsdc_check(data_dir, **kwargs) -> dict:
     lies inside the range for every phone) and adds the held-out ("cross-drive") automatic
     choice: the target of :func:`energy_model.noise.auto_queue_size` is picked from
     ``TARGET_GRID`` on the other drive's phones (least mean RMSE ratio to their best Q) and
-    scored on this drive, so no drive is scored with a target fitted on it.
+    scored on this drive, so no drive is scored with a target fitted on it. The check's
+    automatic choice ``auto_choice`` is the reference-speed (RMC) choice where the log has a
+    receiver speed, else the noise-only choice (module docstring, 7).
 
     Parameters
     ----------
@@ -503,8 +551,12 @@ def run_gsdc_check(data_dir, **kwargs) -> dict:
         "best_q_at_edge", "best_rmse_mps", "two_point_rmse_mps", "auto_q", "auto_rmse_mps",
         "auto_rmse_ratio_to_best", "auto_within_10pct_of_best", "auto_cross_drive": {...},
         "auto_doppler_q", "auto_doppler_rmse_ratio_to_best", "auto_doppler_within_10pct_of_best",
-        "best_savgol", "best_savgol_rmse_mps", "phone_rmc_rmse_mps", "n_scored",
-        "methods": {name: {"rmse_mps", "bias_mps", "n"}}}}, "summary": {...},
+        "auto_choice": {"source", "q", "rmse_mps", "rmse_ratio_to_best",
+        "within_10pct_of_best"}, "best_savgol", "best_savgol_rmse_mps", "phone_rmc_rmse_mps",
+        "n_scored", "methods": {name: {"rmse_mps", "bias_mps", "n"}}}}, "summary": {"pairs",
+        "auto_choice": {"pairs", "within_10pct_of_best", "mean_ratio_to_best",
+        "max_ratio_to_best", "sources"}, "auto_reference_speed": {...}, "auto_noise_only":
+        {...}, "auto_within_10pct_of_best", "auto_doppler_within_10pct_of_best", ...},
         "study": <the full speed_error_study dict>}``; only str, int, float, bool, None.
     """
     kwargs.setdefault("qs", range(1, 21))
