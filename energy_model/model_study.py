@@ -234,27 +234,17 @@ def run_model_study(
         summary, "gnss_proposed": summary}}, "in_sample_ceiling": {...},
         "trip_offset_w": {...}}``; a summary holds median, mean and worst accuracy [%].
     """
-    from .readers import list_motives_trips, read_motives_trip
+    from .readers import read_motives_trip
     from .trip_energy import can_kinematics, gnss_kinematics
-    from .validation import GNSS_LAG_S, _fold_assignment
+    from .validation import GNSS_LAG_S, _fold_assignment, _trip_files
 
     note = progress or (lambda _msg: None)
     bad = [v for v in variants if v not in VARIANTS]
     if bad or not variants:
         raise ValueError(f"variants must be from {VARIANTS}; got {list(variants)}")
-    files = list_motives_trips(data_dir)
-    if trip_ids is not None:
-        trip_ids = [str(t) for t in trip_ids]
-        missing = [t for t in trip_ids if t not in files]
-        if missing:
-            raise ValueError(f"trip_ids: not in {data_dir}: {missing}")
-        files = {t: files[t] for t in trip_ids}
+    files = _trip_files(data_dir, trip_ids, folds)
     ids = list(files)
     n = len(ids)
-    if isinstance(folds, bool) or not isinstance(folds, (int, np.integer)) or folds < 2:
-        raise ValueError(f"folds must be an integer >= 2, got {folds!r}")
-    if n < folds:
-        raise ValueError(f"folds={folds} needs at least {folds} trips; found {n}")
     setting = dict(
         gnss_setting
         or {

@@ -84,6 +84,24 @@ def _fold_assignment(n: int, folds: int, seed: int) -> np.ndarray:
     return out
 
 
+def _trip_files(data_dir, trip_ids, folds) -> dict:
+    """The trip files to score (all, or ``trip_ids``), checked against the fold count."""
+    from .readers import list_motives_trips
+
+    files = list_motives_trips(data_dir)
+    if trip_ids is not None:
+        trip_ids = [str(t) for t in trip_ids]
+        missing = [t for t in trip_ids if t not in files]
+        if missing:
+            raise ValueError(f"trip_ids: not in {data_dir}: {missing}")
+        files = {t: files[t] for t in trip_ids}
+    if isinstance(folds, bool) or not isinstance(folds, (int, np.integer)) or folds < 2:
+        raise ValueError(f"folds must be an integer >= 2, got {folds!r}")
+    if len(files) < folds:
+        raise ValueError(f"folds={folds} needs at least {folds} trips; found {len(files)}")
+    return files
+
+
 def validate_motives(
     data_dir,
     *,
@@ -137,7 +155,7 @@ def validate_motives(
         "fold_settings": [...], "calibration_sources": {...}, "goal": {...}}``.
     """
     from .calibration import calibrate
-    from .readers import list_motives_trips, read_motives_trip
+    from .readers import read_motives_trip
     from .trip_energy import (
         can_kinematics,
         energy_from_kinematics,
@@ -146,19 +164,9 @@ def validate_motives(
     )
 
     note = progress or (lambda _msg: None)
-    files = list_motives_trips(data_dir)
-    if trip_ids is not None:
-        trip_ids = [str(t) for t in trip_ids]
-        missing = [t for t in trip_ids if t not in files]
-        if missing:
-            raise ValueError(f"trip_ids: not in {data_dir}: {missing}")
-        files = {t: files[t] for t in trip_ids}
+    files = _trip_files(data_dir, trip_ids, folds)
     ids = list(files)
     n = len(ids)
-    if isinstance(folds, bool) or not isinstance(folds, (int, np.integer)) or folds < 2:
-        raise ValueError(f"folds must be an integer >= 2, got {folds!r}")
-    if n < folds:
-        raise ValueError(f"folds={folds} needs at least {folds} trips; found {n}")
     q_candidates = tuple(None if q is None else int(q) for q in q_candidates)
     if not q_candidates or any(q is not None and q < 1 for q in q_candidates):
         raise ValueError(f"q_candidates must be positive integers or None, got {q_candidates!r}")
