@@ -18,7 +18,9 @@ Steps, all in one run:
    queries with ``--concurrency`` requests in flight, then one at a time.
 
 5. for scale, the same requests one at a time to a constant-answer ASGI app on the same
-   uvicorn setup (the floor of any Python ASGI service here, client included).
+   uvicorn setup (the floor of any Python ASGI service here, client included), and to a
+   bare asyncio server that answers every request with constant bytes without any HTTP
+   framework (the floor of the load generator and the loopback alone).
 
 Figures: requests per second, p50/p99 latency [ms] at the given concurrency and at
 concurrency 1, and the library's p50/p99. The HTTP overhead at p50 is
@@ -60,6 +62,49 @@ async def floor_app(scope, receive, send):
     headers = [(b"content-type", b"application/json"), (b"content-length", b"%d" % len(body))]
     await send({"type": "http.response.start", "status": 200, "headers": headers})
     await send({"type": "http.response.body", "body": body})
+
+
+class _RawFloor(asyncio.Protocol):
+    """Answer every request (headers + Content-Length body) with constant bytes."""
+
+    RESPONSE = (
+        b"HTTP/1.1 200 OK\r\ncontent-type: application/json\r\ncontent-length: 18\r\n\r\n"
+        b'{"feasible": true}'
+    )
+
+    def connection_made(self, transport):
+        self.transport = transport
+        self.buf = b""
+
+    def data_received(self, data):
+        self.buf += data
+        while True:
+            end = self.buf.find(b"\r\n\r\n")
+            if end < 0:
+                return
+            length = 0
+            for line in self.buf[:end].split(b"\r\n")[1:]:
+                if line[:15].lower() == b"content-length:":
+                    length = int(line[15:])
+            if len(self.buf) < end + 4 + length:
+                return
+            self.buf = self.buf[end + 4 + length :]
+            self.transport.write(self.RESPONSE)
+
+
+def _raw_floor_server(port: int) -> None:
+    async def serve():
+        loop = asyncio.get_running_loop()
+        server = await loop.create_server(_RawFloor, "127.0.0.1", port)
+        async with server:
+            await server.serve_forever()
+
+    try:
+        import uvloop
+
+        uvloop.run(serve())
+    except ImportError:
+        asyncio.run(serve())
 
 
 def _start(cmd, cwd, env, port):
@@ -179,7 +224,11 @@ def main(argv=None) -> int:
     ap.add_argument("--grid-script", type=Path, default=DEFAULT_GRID, help="grid_network.py")
     ap.add_argument("--repeat", type=int, default=3, help="interleaved passes; medians reported")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
+    ap.add_argument("--raw-floor-server", type=int, metavar="PORT", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    if args.raw_floor_server:
+        _raw_floor_server(args.raw_floor_server)
+        return 0
     if not args.grid_script.exists():
         ap.error(f"--grid-script: not found: {args.grid_script}")
     if args.queries < 10 or args.concurrency < 1 or args.n < 2 or args.repeat < 1:
@@ -284,6 +333,19 @@ def main(argv=None) -> int:
         floor, _ = _run_load(fport, freqs, 1)
     finally:
         _stop(floor_server)
+    rport = _free_port()
+    raw_server = _start(
+        [sys.executable, str(Path(__file__).resolve()), "--raw-floor-server", str(rport)],
+        ROOT,
+        env,
+        rport,
+    )
+    try:
+        rreqs = [_request_bytes(rport, "/v1/routes", b) for b in bodies]
+        _run_load(rport, rreqs, 1)
+        raw_floor, _ = _run_load(rport, rreqs, 1)
+    finally:
+        _stop(raw_server)
 
     def med(fn):
         return statistics.median(fn(*p) for p in passes)
@@ -314,6 +376,7 @@ def main(argv=None) -> int:
     }
     out["healthz_sequential_p50_ms"] = _pct(health, 50)
     out["http_floor_sequential_p50_ms"] = _pct(floor, 50)
+    out["transport_floor_sequential_p50_ms"] = _pct(raw_floor, 50)
     lp50 = out["library"]["p50_ms"]
     out["http_overhead_p50_ms"] = out["http_sequential"]["p50_ms"] - lp50
     out["http_overhead_p50_pct"] = 100.0 * out["http_overhead_p50_ms"] / lp50
@@ -338,6 +401,8 @@ def main(argv=None) -> int:
               "(the round trip of the smallest request)")  # fmt: skip
         print(f"HTTP floor c=1    p50 {out['http_floor_sequential_p50_ms']:8.3f} ms "
               "(constant-answer ASGI app, same server and client)")  # fmt: skip
+        print(f"bare floor c=1    p50 {out['transport_floor_sequential_p50_ms']:8.3f} ms "
+              "(constant bytes from a bare asyncio server: client and loopback only)")  # fmt: skip
         print(f"HTTP overhead at p50 (c=1): {out['http_overhead_p50_ms']:.3f} ms = "
               f"{out['http_overhead_p50_pct']:.0f} % of the library call")  # fmt: skip
         print(f"per request at c={args.concurrency}: {per_request_ms:.3f} ms vs library mean "
