@@ -30,7 +30,10 @@ Pipeline (:func:`gnss_kinematics`), built for what real loggers do:
    (:func:`energy_model.velocity.velocity_series`, Eq. 3.37, and
    :func:`energy_model.acceleration.acceleration_series`), each referred to its queue
    centre (``Q dt/2`` before the newest sample) and interpolated to the trace times. ``Q``
-   comes from :func:`energy_model.noise.auto_queue_size` unless given.
+   comes from :func:`energy_model.noise.auto_queue_size` unless given, or, with
+   ``q_reference`` naming a speed channel of the trace (a receiver's Doppler speed over
+   ground, an on-board speed), from :func:`energy_model.noise.reference_queue_size`: the
+   queue whose speed is closest (RMS) to that independent measurement (:func:`_reference_q`).
 7. **Grade** from elevation over distance (:func:`energy_model.extended.grade_from_elevation`;
    elevation integer metres updating every 2-5 s is smoothed over ``grade_window_m``).
 
@@ -64,6 +67,7 @@ __all__ = [
     "GnssKinematics",
     "TripEstimate",
     "METHODS",
+    "Q_RULES",
     "MOTIVES_SETTINGS",
     "gnss_kinematics",
     "can_kinematics",
@@ -76,6 +80,9 @@ __all__ = [
 ]
 
 METHODS = ("proposed", "two_point", "unbiased", "can_speed")
+
+#: How the velocity queue ``Q`` of a result was chosen (``GnssKinematics.q_rule``).
+Q_RULES = ("given", "noise", "reference", "none")
 
 # The settings the 5-fold cross-validation on the MOTIVES road trips chose inside its training
 # folds (4 of 5 folds, seed 0; see energy_model.validation): automatic velocity queue,
@@ -120,6 +127,12 @@ class GnssKinematics:
         Distinct positions used [-].
     n_glitches : int
         Increments replaced by the timing-glitch filter [-].
+    q_rule : str
+        How ``Q`` was chosen (:data:`Q_RULES`): ``"given"`` (by the caller, or fixed by the
+        method), ``"noise"`` (:func:`energy_model.noise.auto_queue_size`, noise estimate
+        alone), ``"reference"`` (:func:`energy_model.noise.reference_queue_size` against the
+        ``q_reference`` speed channel) or ``"none"`` (no queue: speed from the ``speed_mps``
+        channel, or a trace that never moved).
     """
 
     time_s: np.ndarray
@@ -134,6 +147,7 @@ class GnssKinematics:
     sigma_a_mps2: float
     n_fixes: int
     n_glitches: int
+    q_rule: str = "given"
 
 
 @dataclass(frozen=True)
@@ -167,6 +181,8 @@ class TripEstimate:
         Acceleration used per sample [m/s^2].
     slope_rad : numpy.ndarray
         Grade angle used per sample [rad].
+    q_rule : str
+        How ``Q`` was chosen, as :attr:`GnssKinematics.q_rule` (:data:`Q_RULES`).
     """
 
     energy_wh: float
@@ -181,6 +197,7 @@ class TripEstimate:
     duration_s: float
     acceleration_mps2: np.ndarray
     slope_rad: np.ndarray
+    q_rule: str = "given"
 
 
 def _check_trace(trace) -> Trace:
@@ -342,6 +359,99 @@ def _check_queue_arg(label: str, Q, minimum: int):
     return int(Q)
 
 
+def _check_q_reference(trace: Trace, q_reference, Q) -> np.ndarray | None:
+    """The speed channel named by ``q_reference`` [m/s], checked (None when not asked for)."""
+    if q_reference is None:
+        return None
+    available = sorted(trace.channels)
+    if not isinstance(q_reference, str) or q_reference not in trace.channels:
+        raise ValueError(
+            f"q_reference must name a speed channel of the trace, got {q_reference!r}; "
+            f"available channels: {', '.join(available) if available else 'none'}"
+        )
+    if Q is not None:
+        raise ValueError(
+            f"give either Q (a fixed queue) or q_reference (a queue chosen against the "
+            f"{q_reference!r} channel), not both; got Q={Q!r}"
+        )
+    r = np.asarray(trace.channels[q_reference], dtype=float)
+    if not np.all(np.isfinite(r)):
+        bad = int(np.flatnonzero(~np.isfinite(r))[0])
+        raise ValueError(
+            f"q_reference channel {q_reference!r} has NaN or infinite values (first at sample "
+            f"{bad}); a reference speed must be finite"
+        )
+    if np.any(r < 0):
+        bad = int(np.flatnonzero(r < 0)[0])
+        raise ValueError(
+            f"q_reference channel {q_reference!r} must be a speed over ground >= 0 [m/s]; "
+            f"{r[bad]!r} at sample {bad}"
+        )
+    return r
+
+
+# Largest candidate queue of the reference choice (as energy_model.gsdc's check) [-].
+_MAX_REFERENCE_QUEUE = 20
+
+
+def _reference_q(s_grid, grid, dt, time_s, speed, t_fix, label: str) -> int:
+    """Velocity queue chosen against an independent speed channel on the pipeline's grid.
+
+    The channel, given at the trace times ``time_s`` (as measured, without the position lag),
+    is interpolated linearly to the grid instants ``grid`` (``t_fix - gnss_lag_s`` based, the
+    instants the along-track distances ``s_grid`` are placed at), and
+    :func:`energy_model.noise.reference_queue_size` picks the queue of least RMS speed
+    difference at the queue centre, over ``Q = 1 .. min(20, m - 2)`` (``m`` grid samples;
+    queue and centre kernel need ``Q + 2`` samples). Scored are the grid epochs whose queue
+    and kernel reach (``max(Q) + 2`` samples back, 2 ahead) lies inside the trace's time span
+    and has a distinct fix within ``0.75 dt`` of every grid instant: across a dropout, or
+    positions held while no new fix came, the distance is an interpolation, not a
+    measurement (and a standstill with held positions has no noise to weigh against lag).
+
+    Parameters
+    ----------
+    s_grid : numpy.ndarray
+        Along-track distance on the grid [m].
+    grid : numpy.ndarray
+        Grid instants, step ``dt`` [s].
+    dt : float
+        Grid step [s].
+    time_s : numpy.ndarray
+        The trace's sample times [s].
+    speed : numpy.ndarray
+        The reference speed at ``time_s``, finite and >= 0 [m/s].
+    t_fix : numpy.ndarray
+        Instants of the distinct fixes, lag removed [s].
+    label : str
+        The channel's name, for error messages.
+
+    Returns
+    -------
+    int
+        The chosen queue size [-].
+    """
+    from .noise import reference_queue_size
+
+    m = grid.size
+    top = max(1, min(_MAX_REFERENCE_QUEUE, m - 2))
+    ref = np.interp(grid, time_s, speed)
+    pos = np.clip(np.searchsorted(t_fix, grid), 1, t_fix.size - 1)
+    nearest = np.minimum(np.abs(grid - t_fix[pos - 1]), np.abs(t_fix[pos] - grid))
+    measured = (nearest <= 0.75 * dt) & (grid >= time_s[0] - 1e-9) & (grid <= time_s[-1] + 1e-9)
+    back, ahead = top + 2, 2
+    bad = np.r_[0, np.cumsum(~measured)]
+    lo = np.clip(np.arange(m) - back, 0, m)
+    hi = np.clip(np.arange(m) + ahead + 1, 0, m)
+    epochs = (bad[hi] - bad[lo]) == 0
+    try:
+        Q, _ = reference_queue_size(s_grid, dt, ref, qs=range(1, top + 1), epochs=epochs)
+    except ValueError as exc:
+        raise ValueError(
+            f"q_reference {label!r}: the queue cannot be chosen against this channel ({exc})"
+        ) from None
+    return int(Q)
+
+
 def gnss_kinematics(
     trace: Trace,
     *,
@@ -353,10 +463,12 @@ def gnss_kinematics(
     grade_window_m: float = 100.0,
     target_velocity_variance: float = 1.0,
     target_acceleration_variance: float | None = None,
+    q_reference: str | None = None,
 ) -> GnssKinematics:
     """Speed, acceleration and grade from positions, elevation and time only.
 
-    Only ``time_s``, ``lat_deg``, ``lon_deg`` and ``elevation_m`` of the trace are read.
+    Only ``time_s``, ``lat_deg``, ``lon_deg`` and ``elevation_m`` of the trace are read (and
+    the ``q_reference`` channel, when named, for the choice of ``Q`` only).
 
     Parameters
     ----------
@@ -364,7 +476,8 @@ def gnss_kinematics(
         The trip.
     Q : int, optional
         Velocity queue size; by default :func:`energy_model.noise.auto_queue_size` on the
-        along-track distance with ``target_velocity_variance`` [-].
+        along-track distance with ``target_velocity_variance`` [-], or the reference choice
+        when ``q_reference`` is given.
     acceleration_Q : int or sequence of (float, int), optional
         Acceleration queue size (>= 2); by default ``max(Q, 2)`` [-]. A sequence
         ``((v1, Qa1), (v2, Qa2), ..., (inf, Qak))`` selects the queue per sample by the
@@ -391,11 +504,28 @@ def gnss_kinematics(
         least-variance queue when none reaches it) [(m/s^2)^2]. Omitted: ``max(Q, 2)``
         (:func:`estimate_trip_energy` sets it from the vehicle, see
         :func:`acceleration_variance_target`).
+    q_reference : str, optional
+        Name of a channel of the trace holding an independent speed over ground (e.g.
+        ``"speed_mps"``: a receiver's Doppler speed from NMEA RMC, a GPX or on-board
+        speed) [m/s]. With ``Q`` omitted, ``Q`` is the queue whose speed is closest (RMS, at
+        the queue centre) to this channel, ``argmin_Q mean_i (s_Q,i - r~_Q,i)^2``
+        (:func:`energy_model.noise.reference_queue_size` on the along-track distance grid
+        after lag shift and glitch repair, the channel interpolated from ``trace.time_s`` to
+        the grid instants; candidates ``1 .. min(20, m - 2)``, see :func:`_reference_q`).
+        Unbiased for the MSE-optimal queue when the channel's error is independent of the
+        position errors. Default None: the noise-only choice, as before.
 
     Returns
     -------
     GnssKinematics
-        Series at ``trace.time_s``.
+        Series at ``trace.time_s``; ``q_rule`` tells which rule gave ``Q``.
+
+    Raises
+    ------
+    ValueError
+        Bad arguments (each named); ``q_reference`` not a channel of the trace (the message
+        lists the available ones), a channel with NaN / infinite or negative values, ``Q``
+        given together with ``q_reference``, or a trace too short for the reference choice.
     """
     from .acceleration import acceleration_series
     from .noise import auto_queue_size, estimate_position_noise
@@ -403,6 +533,8 @@ def gnss_kinematics(
 
     trace = _check_trace(trace)
     Q = _check_queue_arg("Q", Q, 1)
+    reference_speed = _check_q_reference(trace, q_reference, Q)
+    q_rule = "given" if Q is not None else "noise"
     schedule = None
     if acceleration_Q is not None and not isinstance(acceleration_Q, (int, np.integer)):
         schedule = _check_schedule(acceleration_Q)
@@ -429,7 +561,7 @@ def gnss_kinematics(
         # Never moved (or too few fixes to difference): standing still all along.
         return GnssKinematics(
             t, zeros, zeros, zeros.copy(), zeros.copy(), Q or 1, Qa or 2, nan, nan, nan,
-            int(idx.size), 0,
+            int(idx.size), 0, "given" if Q is not None else "none",
         )  # fmt: skip
     span = _secant_span(trace, idx, dt)
     s_fix = _fix_distances(trace, idx, span)
@@ -446,7 +578,10 @@ def gnss_kinematics(
         u, n_glitch = _hampel_increments(np.diff(s_grid), thr)
         s_grid = np.r_[0.0, np.cumsum(u)]
     noise = estimate_position_noise(s_grid, dt, max_window=min(12, m - 1))
-    if Q is None:
+    if Q is None and reference_speed is not None:
+        Q = _reference_q(s_grid, grid, dt, t, reference_speed, t_fix, q_reference)
+        q_rule = "reference"
+    elif Q is None:
         Q, _ = auto_queue_size(s_grid, dt, target_velocity_variance, max_window=min(12, m - 1))
     Q = min(Q, m - 1)
     if Qa is None and target_acceleration_variance is not None:
@@ -532,6 +667,7 @@ def gnss_kinematics(
         sigma_a_mps2=sigma_a,
         n_fixes=int(idx.size),
         n_glitches=n_glitch,
+        q_rule=q_rule,
     )
 
 
@@ -640,7 +776,7 @@ def can_kinematics(trace: Trace, *, grade_window_m: float = 100.0) -> GnssKinema
     dist = np.cumsum(v * steps) - 0.5 * v * steps
     slope = _grade(trace, dist, grade_window_m)
     nan = float("nan")
-    return GnssKinematics(t, dist, v, a, slope, 0, 0, nan, nan, nan, 0, 0)
+    return GnssKinematics(t, dist, v, a, slope, 0, 0, nan, nan, nan, 0, 0, "none")
 
 
 def sample_intervals(time_s) -> np.ndarray:
@@ -676,6 +812,7 @@ def estimate_trip_energy(
     grade_window_m: float = 100.0,
     target_velocity_variance: float = 1.0,
     target_acceleration_variance: float | None = None,
+    q_reference: str | None = None,
 ) -> TripEstimate:
     """Trip energy [Wh] and average power [W] from GNSS alone and a calibrated vehicle.
 
@@ -708,7 +845,12 @@ def estimate_trip_energy(
         section 2; the noise std is taken proportional to speed, as timing jitter of the
         fixes makes it) or ``"can_speed"``.
     Q : int, optional
-        Velocity queue size; automatic (noise estimate, Algorithm 1) when omitted.
+        Velocity queue size; automatic (noise estimate, Algorithm 1) when omitted, or chosen
+        against the speed channel ``q_reference``.
+    q_reference : str, optional
+        Speed channel of the trace against which ``Q`` is chosen (methods ``proposed`` and
+        ``unbiased``), as in :func:`gnss_kinematics`; default None: the noise-only choice.
+        ``two_point`` (``Q = 1``) and ``can_speed`` (no queue) reject it.
     acceleration_Q, target_acceleration_variance
         As in :func:`gnss_kinematics`; when both are omitted the variance target comes from
         the vehicle (above).
@@ -718,11 +860,18 @@ def estimate_trip_energy(
     Returns
     -------
     TripEstimate
+        ``q_rule`` tells which rule gave ``Q`` (:data:`Q_RULES`).
     """
     if method not in METHODS:
         raise ValueError(f"method must be one of {', '.join(METHODS)}; got {method!r}")
     model = as_vehicle_model(vehicle)
     trace = _check_trace(trace)
+    if q_reference is not None and method in ("two_point", "can_speed"):
+        raise ValueError(
+            f"q_reference chooses the velocity queue; method {method!r} has "
+            f"{'Q = 1' if method == 'two_point' else 'no queue'}: got q_reference="
+            f"{q_reference!r}"
+        )
     if method == "can_speed":
         kin = can_kinematics(trace, grade_window_m=grade_window_m)
     else:
@@ -747,6 +896,7 @@ def estimate_trip_energy(
             grade_window_m=grade_window_m,
             target_velocity_variance=target_velocity_variance,
             target_acceleration_variance=target_acceleration_variance,
+            q_reference=q_reference,
         )
     return energy_from_kinematics(kin, model, method)
 
@@ -802,4 +952,5 @@ def energy_from_kinematics(kin: GnssKinematics, vehicle, method: str = "proposed
         duration_s=duration,
         acceleration_mps2=kin.acceleration_mps2,
         slope_rad=kin.slope_rad,
+        q_rule=str(kin.q_rule),
     )
