@@ -773,10 +773,70 @@ def _series(values) -> list[float | None]:
     return out
 
 
-def _estimate(trace, vehicle_model, method: str, Q: int | None, include_series: bool) -> dict:
+#: ``TripEstimate.q_rule`` -> the response's ``q_rule`` (the API's reference is ``speed_mps``).
+_Q_RULES = {"given": "given", "noise": "noise", "reference": "speed", "none": "none"}
+
+
+def _check_speed_channel(trace, source: str) -> None:
+    """422 at ``auto_q`` unless the trace has a usable ``speed_mps`` channel (auto_q "speed").
+
+    ``source`` tells where the channel comes from, for the message: ``"json"`` (the trace's
+    ``speed_mps`` field) or ``"file"`` (an upload: NMEA RMC speed over ground on every epoch,
+    a CSV ``speed_mps`` column; GPX has none).
+    """
+    import numpy as np
+
+    where = (
+        "give the trace's speed_mps samples"
+        if source == "json"
+        else "the uploaded trace needs one: an NMEA log with an RMC speed over ground on "
+        "every epoch, or a CSV with a speed_mps column (GPX has no speed)"
+    )
+    speed = trace.channels.get("speed_mps")
+    problem = None
+    if speed is None:
+        problem = "the trace has no speed_mps channel"
+    else:
+        v = np.asarray(speed, dtype=float)
+        if not np.all(np.isfinite(v)):
+            i = _first(~np.isfinite(v))
+            problem = f"speed_mps has NaN or infinite values (first at sample {i})"
+        elif np.any(v < 0):
+            i = _first(v < 0)
+            problem = f"speed_mps must be >= 0 [m/s] (sample {i} is {float(v[i])!r})"
+    if problem is not None:
+        raise RequestValidationError(
+            [
+                {
+                    "loc": ["body", "auto_q"],
+                    "msg": f'auto_q "speed" chooses Q against the trace\'s speed_mps channel, '
+                    f'but {problem}: {where}, or use auto_q "noise"',
+                    "type": "value_error",
+                }
+            ]
+        )
+
+
+def _first(mask) -> int:
+    import numpy as np
+
+    return int(np.flatnonzero(mask)[0])
+
+
+def _estimate(
+    trace,
+    vehicle_model,
+    method: str,
+    Q: int | None,
+    include_series: bool,
+    auto_q: str = "noise",
+) -> dict:
+    """The estimate response; ``auto_q="speed"`` chooses Q against the ``speed_mps`` channel
+    (checked beforehand by :func:`_check_speed_channel`)."""
     from energy_model.trip_energy import estimate_trip_energy
 
-    est = estimate_trip_energy(trace, vehicle_model, method=method, Q=Q)
+    q_reference = "speed_mps" if auto_q == "speed" else None
+    est = estimate_trip_energy(trace, vehicle_model, method=method, Q=Q, q_reference=q_reference)
     t = est.time_s
     out = {
         "energy_wh": _finite(est.energy_wh),
@@ -784,6 +844,7 @@ def _estimate(trace, vehicle_model, method: str, Q: int | None, include_series: 
         "duration_s": _finite(getattr(est, "duration_s", t[-1] - t[0] if len(t) else None)),
         "distance_m": _finite(est.distance_m),
         "Q": int(est.Q),
+        "q_rule": _Q_RULES[getattr(est, "q_rule", "given")],
         "noise_sigma_m": _finite(est.noise_sigma_m),
         "method": str(est.method),
         "points": len(trace),
@@ -814,6 +875,12 @@ _MULTIPART_SCHEMA = {
         "terrain": {"type": "string", "minLength": 1},
         "method": {"type": "string", "enum": ["proposed", "two_point", "unbiased"]},
         "Q": {"type": "integer", "minimum": 1, "maximum": 200},
+        "auto_q": {
+            "type": "string",
+            "enum": ["noise", "speed"],
+            "description": 'How Q is chosen when absent: "noise" (default) or "speed" (against '
+            "the file's speed channel: NMEA RMC speed over ground, a CSV speed_mps column)",
+        },
         "include_series": {"type": "boolean"},
     },
 }
@@ -1217,10 +1284,13 @@ def create_app(
     )
     async def post_estimate(request: Request):
         """A GNSS trace (JSON, or an uploaded CSV / GPX / NMEA file) and a vehicle -> average
-        power, trip energy, the IPC series, the chosen queue size Q and the noise estimate."""
+        power, trip energy, the IPC series, the chosen queue size Q, how it was chosen
+        (``q_rule``) and the noise estimate. ``auto_q: "speed"`` chooses Q against the trace's
+        independent speed (``speed_mps``; for NMEA uploads the RMC speed over ground)."""
         ctype = request.headers.get("content-type", "").split(";")[0].strip().lower()
         if ctype == "multipart/form-data":
             trace, req = await _estimate_from_form(request, service)
+            source = "file"
         elif ctype in ("application/json", "") or ctype.endswith("+json"):
             raw = await request.body()
             try:
@@ -1229,6 +1299,7 @@ def create_app(
                 raise _validation_error(exc) from exc
             service.check_points(len(req.trace.time_s), ("body", "trace"))
             trace = _trace(req.trace)
+            source = "json"
         else:
             raise _error(
                 415,
@@ -1237,11 +1308,14 @@ def create_app(
                 "unsupported_media_type",
             )
 
+        if req.auto_q == "speed":
+            _check_speed_channel(trace, source)
+
         def compute():
             vehicle = service.vehicle(req.vehicle, req.vehicle_id)
             model = _vehicle_model(vehicle, req.terrain, ("body",))
             with _numeric_failures(("body", "trace")):
-                return _estimate(trace, model, req.method, req.Q, req.include_series)
+                return _estimate(trace, model, req.method, req.Q, req.include_series, req.auto_q)
 
         return await run_in_threadpool(compute)
 
@@ -1441,7 +1515,7 @@ async def _estimate_from_form(request: Request, service: _Service):
             ]
         )
     fields: dict[str, Any] = {}
-    for key in ("vehicle_id", "terrain", "method", "Q", "include_series"):
+    for key in ("vehicle_id", "terrain", "method", "Q", "auto_q", "include_series"):
         value = form.get(key)
         if isinstance(value, str) and value != "":
             fields[key] = value

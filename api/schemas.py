@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator, model_validator
 
 from planner.models import Answer, Battery, NetworkSpec, Vehicle
 
@@ -162,8 +162,9 @@ class TraceIn(_Request):
     )
     speed_mps: list[Annotated[float, Field(ge=0, allow_inf_nan=False)]] | None = Field(
         None,
-        description="The vehicle's own speed (on-board / CAN), if logged [m/s]; used by "
-        'calibrations with speed_source "speed", ignored by estimates and observations',
+        description="An independent speed over ground (on-board / CAN, a receiver's Doppler "
+        'speed), if logged [m/s]; used by calibrations with speed_source "speed" and by '
+        'estimates with auto_q "speed" (to choose Q), ignored by observations',
     )
     name: str = Field("", max_length=200)
 
@@ -184,6 +185,7 @@ class TraceIn(_Request):
 
 
 Method = Literal["proposed", "two_point", "unbiased"]
+AutoQ = Literal["noise", "speed"]
 
 
 class EstimateRequest(_Request):
@@ -199,7 +201,15 @@ class EstimateRequest(_Request):
     )
     method: Method = Field("proposed", description="Velocity estimator")
     Q: int | None = Field(
-        None, ge=1, le=200, description="Queue size; chosen from the trace if absent"
+        None, ge=1, le=200, description="Queue size; chosen from the trace if absent (auto_q)"
+    )
+    auto_q: AutoQ = Field(
+        "noise",
+        description='How Q is chosen when absent: "noise" (from the noise estimate of the '
+        'positions alone, the default) or "speed" (the queue whose speed is closest, RMS at '
+        "the queue centre, to the trace's independent speed_mps channel: an on-board speed, "
+        "or for NMEA uploads the receiver's RMC speed over ground; needs that channel, not "
+        'with Q, nor with method "two_point", whose Q is 1)',
     )
     include_series: bool = Field(True, description="Return the per-sample series")
 
@@ -208,6 +218,19 @@ class EstimateRequest(_Request):
         if (self.vehicle is None) == (self.vehicle_id is None):
             raise ValueError("give exactly one of vehicle and vehicle_id")
         return self
+
+    @field_validator("auto_q")
+    @classmethod
+    def _auto_q_alone(cls, value, info: ValidationInfo):
+        # method and Q are declared (so validated) before auto_q
+        if value == "speed" and info.data.get("Q") is not None:
+            raise ValueError(
+                f'auto_q "speed" chooses Q from the speed_mps channel: give Q='
+                f'{info.data["Q"]} or auto_q "speed", not both'
+            )
+        if value == "speed" and info.data.get("method") == "two_point":
+            raise ValueError('auto_q "speed" chooses Q, but method "two_point" has Q = 1')
+        return value
 
 
 class EstimateSeries(BaseModel):
@@ -222,6 +245,11 @@ class EstimateResponse(BaseModel):
     duration_s: float | None = Field(description="Duration covered by the estimate [s]")
     distance_m: float | None = Field(description="Distance travelled [m]")
     Q: int = Field(description="Queue size used")
+    q_rule: Literal["given", "noise", "speed", "none"] = Field(
+        description='How Q was chosen: "given" (the request\'s Q, or Q = 1 of two_point), '
+        '"noise" (auto_q "noise"), "speed" (auto_q "speed", against the speed_mps channel) '
+        'or "none" (a trace that never moves: no queue was needed)'
+    )
     noise_sigma_m: float | None = Field(
         description="Positioning noise estimated from the trace [m]"
     )

@@ -22,7 +22,17 @@ either the output of `evplan calibrate --out` or the planner's vehicle JSON
 Methods: proposed (optimal weights, automatic queue size), two_point (the thesis
 baseline), unbiased (proposed with the noise-bias correction), can_speed (uses the trace's
 speed_mps column instead of positions).
+
+The automatic queue size comes from the noise estimate of the positions (--auto-q noise,
+the default) or, with --auto-q speed, from an independent speed in the trace (an NMEA log's
+RMC speed over ground, a CSV speed_mps column): the queue whose speed is closest to it.
+
+  evplan estimate drive.nmea --vehicle vehicle.json --auto-q speed
 """
+
+
+#: ``TripEstimate.q_rule`` -> the output's ``q_rule``, as in the HTTP API's estimate.
+_Q_RULES = {"given": "given", "noise": "noise", "reference": "speed", "none": "none"}
 
 
 def add_arguments(parser) -> None:
@@ -40,6 +50,15 @@ def add_arguments(parser) -> None:
         help="velocity estimator (default: proposed)",
     )
     parser.add_argument("--Q", type=int, default=None, help="velocity queue size (default: auto)")
+    parser.add_argument(
+        "--auto-q",
+        choices=("noise", "speed"),
+        default="noise",
+        help="how the automatic queue size is chosen: noise (from the positions' noise "
+        "estimate, default) or speed (the queue whose speed is closest, RMS, to the trace's "
+        "independent speed_mps channel: NMEA RMC speed over ground or a CSV speed_mps "
+        "column; not with --Q, --method two_point or can_speed)",
+    )
     parser.add_argument(
         "--terrain", default=None, help="terrain of a planner vehicle's Kt map (default: only one)"
     )
@@ -94,11 +113,30 @@ def run(args) -> int:
 
     if args.Q is not None and args.Q < 1:
         raise ValueError(f"--Q must be a positive integer, got {args.Q}")
+    auto_q = getattr(args, "auto_q", "noise")
+    if auto_q == "speed":
+        if args.Q is not None:
+            raise ValueError(
+                f"--auto-q speed chooses the queue from the trace's speed: give --Q {args.Q} "
+                "or --auto-q speed, not both"
+            )
+        if args.method in ("two_point", "can_speed"):
+            raise ValueError(
+                f"--auto-q speed chooses the velocity queue; --method {args.method} has "
+                f"{'Q = 1' if args.method == 'two_point' else 'none'}"
+            )
     path = Path(args.trace)
     if not path.is_file():
         raise ValueError(f"TRACE: file not found: {args.trace}")
     vehicle = load_vehicle(args.vehicle, args.terrain)
     trace = read_trace(path, format=args.format)
+    if auto_q == "speed" and "speed_mps" not in trace.channels:
+        channels = ", ".join(sorted(trace.channels)) or "none"
+        raise ValueError(
+            f"--auto-q speed needs a speed_mps channel in {path.name} (NMEA: an RMC speed over "
+            f"ground on every epoch; CSV: a speed_mps column; GPX has none); its channels: "
+            f"{channels}. Use --auto-q noise"
+        )
     options = {"Q": args.Q, "gnss_lag_s": args.gnss_lag_s}
     if args.motives_settings:
         options = dict(MOTIVES_SETTINGS)
@@ -108,6 +146,8 @@ def run(args) -> int:
         options.pop("acceleration_Q", None)
         if args.method == "two_point":
             options.pop("Q", None)
+    if auto_q == "speed":
+        options["q_reference"] = "speed_mps"
     est = estimate_trip_energy(trace, vehicle, method=args.method, **options)
     noise = est.noise_sigma_m if math.isfinite(est.noise_sigma_m) else None
     out = {
@@ -118,6 +158,7 @@ def run(args) -> int:
         "duration_s": est.duration_s,
         "distance_m": est.distance_m,
         "Q": est.Q,
+        "q_rule": _Q_RULES.get(getattr(est, "q_rule", "given"), "given"),
         "noise_sigma_m": noise,
         "points": len(trace),
     }
@@ -125,7 +166,7 @@ def run(args) -> int:
         print(json.dumps(out))
     else:
         print(f"trace          {path}")
-        print(f"method         {est.method} (Q = {est.Q})")
+        print(f"method         {est.method} (Q = {est.Q}, {out['q_rule']})")
         print(f"energy         {est.energy_wh:.1f} Wh")
         print(f"average power  {est.average_power_w:.1f} W")
         print(f"duration       {est.duration_s:.0f} s")
