@@ -443,6 +443,12 @@ def _reference_q(s_grid, grid, dt, time_s, speed, t_fix, label: str) -> int:
     lo = np.clip(np.arange(m) - back, 0, m)
     hi = np.clip(np.arange(m) + ahead + 1, 0, m)
     epochs = (bad[hi] - bad[lo]) == 0
+    if not epochs[top:].any():
+        raise ValueError(
+            f"q_reference {label!r}: no stretch of {back + ahead + 1} grid steps with a distinct "
+            f"fix within 0.75 dt of every instant (dropouts, held positions, or fixes sparser "
+            f"than the {dt:g} s step) to compare the queues on"
+        )
     try:
         Q, _ = reference_queue_size(s_grid, dt, ref, qs=range(1, top + 1), epochs=epochs)
     except ValueError as exc:

@@ -199,3 +199,52 @@ def test_errors_name_the_argument_and_channel():
     for method in ("two_point", "can_speed"):
         with pytest.raises(ValueError, match=f"q_reference.*method '{method}'"):
             estimate_trip_energy(trace, CAR, method=method, q_reference="speed_mps")
+
+
+def _hold(trace, rows):
+    """The trace with the positions of ``rows`` held at the previous row's (no new fix)."""
+    lat, lon = trace.lat_deg.copy(), trace.lon_deg.copy()
+    for i in rows:
+        lat[i], lon[i] = lat[i - 1], lon[i - 1]
+    return Trace(trace.time_s, lat, lon, channels=trace.channels)
+
+
+def test_dropouts_are_not_scored():
+    """A 40 s dropout of rows and 30 s of held positions while moving: the distance there is an
+    interpolation and is not scored; the choice stays within one queue and 5 % of the best of
+    the same pipeline on the measured stretches. (Here 6 % of the epochs are left out, and
+    scoring them too moves the choice by one queue at most: the test below checks the mask.)"""
+    trace, v = _drive(1200, 11, sigma_white=1.0, rw_step=0.05)
+    keep = np.r_[0:400, 440:1200]
+    holey = _hold(
+        Trace(
+            trace.time_s[keep],
+            trace.lat_deg[keep],
+            trace.lon_deg[keep],
+            channels={"speed_mps": trace.channels["speed_mps"][keep]},
+        ),
+        range(700, 730),
+    )
+    v = v[keep]
+    rmse = {}
+    moving = np.ones(keep.size, dtype=bool)
+    moving[[0, *range(395, 430), *range(690, 745)]] = False  # dropout, held rows, their queues
+    moving[:HEAD] = moving[-TAIL:] = False
+    for Q in QS:
+        kin = gnss_kinematics(holey, Q=Q, acceleration_Q=2)
+        rmse[Q] = float(np.sqrt(np.mean((kin.speed_mps[moving] - v[moving]) ** 2)))
+    best = min(rmse, key=rmse.get)
+    kin = gnss_kinematics(holey, acceleration_Q=2, q_reference="speed_mps")
+    assert kin.q_rule == "reference"
+    assert abs(kin.Q - best) <= 1
+    assert rmse[kin.Q] <= 1.05 * rmse[best]
+
+
+def test_fixes_sparser_than_the_rows_cannot_be_scored():
+    """Every other row a held position (fixes every 2 s in a 1 Hz log): no grid stretch has a
+    fix at every instant; the error says so instead of scoring interpolations."""
+    trace, _ = _drive(300, 12, sigma_white=0.5, rw_step=0.0)
+    sparse = _hold(trace, range(1, 300, 2))
+    with pytest.raises(ValueError, match=r"q_reference 'speed_mps': no stretch of .* sparser"):
+        gnss_kinematics(sparse, q_reference="speed_mps")
+    assert gnss_kinematics(sparse).q_rule == "noise"  # the noise-only choice still works
