@@ -9,10 +9,11 @@ Protocol
   with a vehicle calibrated on the other folds only.
 * **Calibration** (per fold, training trips only): :func:`energy_model.calibration.calibrate`
   on CAN speed and measured battery power (road), mass fixed at 1919 kg.
-* **Design settings** of the GNSS methods (velocity queue ``Q``, acceleration queue ``Qa``
-  and the timing-glitch filter) are chosen per fold **inside the training folds**: each
-  candidate is scored on the training trips with that fold's vehicle, and the best mean
-  accuracy wins. Candidates and choices are reported; nothing is chosen on the scored trips.
+* **Design settings** of the GNSS methods (velocity queue ``Q``, acceleration queue ``Qa``,
+  the timing-glitch filter and the speed scale, below) are chosen per fold **inside the
+  training folds**: each candidate is scored on the training trips with that fold's
+  vehicle, and the best mean accuracy wins. Candidates and choices are reported; nothing is
+  chosen on the scored trips.
   The candidate *list* itself (in particular the speed-banded acceleration queues) was drawn
   up during development from trip-energy errors on half of the trips with a vehicle fitted
   on the other half: a weaker separation than the per-fold choice, stated as such. The GNSS
@@ -31,9 +32,24 @@ Protocol
   Extra, not selected on anything: ``gnss_proposed_auto`` (automatic Q from the noise
   estimate, glitch filter at 3 MAD).
 * **Accuracy** per trip: Eq. 5.1, ``(1 - |E_est - E_true| / E_true) * 100 %``.
+
+Speed scale
+-----------
+The vehicle is calibrated on the on-board (CAN) speed, but GNSS distances are 0.8-1.5 %
+longer than the integrated CAN speed on every trip (data README). The calibrated ``Kv`` and
+``Kt`` are therefore referred to the CAN speed scale, and evaluating them with GNSS speeds
+over-predicts the rolling (``~ v``) and aerodynamic (``~ v^3``) energy by about 1 and 4 %.
+With ``speed_scale`` on, the GNSS speed, acceleration and distance of a scored trip are
+multiplied by ``c = sum CAN distance / sum GNSS distance`` over the **training** trips
+(which carry both channels; 0.986 on all 104), mapping them onto the calibration's scale;
+the grade is kept. Whether to apply it is chosen per fold like the other settings. The idea
+was tried on all trips (with a fixed setting, outside this protocol) before it was added to
+the candidates: a weaker separation, stated as such.
 """
 
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 
@@ -52,6 +68,8 @@ DEFAULT_QA_CANDIDATES = (4, 5, 6, 8) + tuple(
 )
 # None = no glitch filter; a number = Hampel threshold in scaled MADs.
 DEFAULT_GLITCH_CANDIDATES = (None, 1.0)
+# Map GNSS speeds onto the calibration's (on-board) speed scale, or not.
+DEFAULT_SPEED_SCALE_CANDIDATES = (False, True)
 MAIN_METHODS = ("gnss_proposed", "gnss_two_point", "gnss_unbiased", "can_speed", "wh_per_km")
 GNSS_LAG_S = 0.13
 
@@ -111,6 +129,7 @@ def validate_motives(
     q_candidates=DEFAULT_Q_CANDIDATES,
     qa_candidates=DEFAULT_QA_CANDIDATES,
     glitch_candidates=DEFAULT_GLITCH_CANDIDATES,
+    speed_scale_candidates=DEFAULT_SPEED_SCALE_CANDIDATES,
     gnss_lag_s: float = GNSS_LAG_S,
     grade_window_m: float = 100.0,
     compare_sources: bool = True,
@@ -138,6 +157,9 @@ def validate_motives(
         :func:`energy_model.trip_energy.gnss_kinematics`).
     glitch_candidates : sequence of (float or None)
         Timing-glitch filter settings the training folds choose from.
+    speed_scale_candidates : sequence of bool
+        Whether the GNSS kinematics are mapped onto the calibration's speed scale (module
+        docstring, *Speed scale*); the training folds choose.
     gnss_lag_s : float
         Position latency against the power channel [s].
     grade_window_m : float
@@ -157,6 +179,7 @@ def validate_motives(
     from .calibration import calibrate
     from .readers import read_motives_trip
     from .trip_energy import (
+        _steps,
         can_kinematics,
         energy_from_kinematics,
         gnss_distance_m,
@@ -179,6 +202,11 @@ def validate_motives(
     glitch_candidates = tuple(glitch_candidates)
     if not glitch_candidates:
         raise ValueError("glitch_candidates is empty")
+    speed_scale_candidates = tuple(speed_scale_candidates)
+    if not speed_scale_candidates or any(
+        not isinstance(f, (bool, np.bool_)) for f in speed_scale_candidates
+    ):
+        raise ValueError(f"speed_scale_candidates must be booleans, got {speed_scale_candidates!r}")
 
     traces = [read_motives_trip(files[t]) for t in ids]
     truth = np.array([_truth_wh(tr) for tr in traces])
@@ -186,6 +214,9 @@ def validate_motives(
         bad = [ids[i] for i in np.flatnonzero(truth <= 0)]
         raise ValueError(f"trips with non-positive measured energy cannot be scored: {bad}")
     dist = np.array([gnss_distance_m(tr) for tr in traces])
+    can_dist = np.array(
+        [float(np.dot(tr.channels["speed_mps"], _steps(tr.time_s))) for tr in traces]
+    )
     note(f"read {n} trips")
 
     def gkin(tr, Q, Qa, glitch):
@@ -212,8 +243,13 @@ def validate_motives(
 
     fold_of = _fold_assignment(n, folds, seed)
 
-    def energies(kins, vehicle, method, rows):
-        return np.array([energy_from_kinematics(kins[i], vehicle, method).energy_wh for i in rows])
+    def energies(kins, vehicle, method, rows, scale=1.0):
+        return np.array(
+            [
+                energy_from_kinematics(_rescaled(kins[i], scale), vehicle, method).energy_wh
+                for i in rows
+            ]
+        )
 
     def accs(pred, rows):
         return np.array([_acc(p, truth[i]) for p, i in zip(pred, rows, strict=True)])
@@ -237,38 +273,49 @@ def validate_motives(
         train = np.flatnonzero(fold_of != k)
         cal = calibrate([traces[i] for i in train], grade_window_m=grade_window_m)
         vehicle = cal.vehicle
+        # Calibration speed (on-board) per GNSS speed, from the training trips' distances.
+        scale_fold = float(can_dist[train].sum() / dist[train].sum())
+
+        def scale_of(flag, scale_fold=scale_fold):
+            return scale_fold if flag else 1.0
 
         def select(kin_by_setting, method, vehicle=vehicle, train=train):
             best, best_score = None, -np.inf
             scores = {}
             for setting, kins in kin_by_setting.items():
-                a = accs(energies(kins, vehicle, method, train), train)
-                score = float(np.mean(a))
-                scores[str(setting)] = score
-                if score > best_score:
-                    best, best_score = setting, score
+                for flag in speed_scale_candidates:
+                    est = energies(kins, vehicle, method, train, scale_of(flag))
+                    score = float(np.mean(accs(est, train)))
+                    scores[str((setting, bool(flag)))] = score
+                    if score > best_score:
+                        best, best_score = (setting, bool(flag)), score
             return best, scores
+
+        def predict(kin_by_setting, choice, method, veh=vehicle, test=test):
+            setting, flag = choice
+            return energies(kin_by_setting[setting], veh, method, test, scale_of(flag))
 
         s_prop, sc_prop = select(kin_prop, "proposed")
         s_unb, sc_unb = select(kin_prop, "unbiased")
         s_two, sc_two = select(kin_two, "two_point")
-        pred["gnss_proposed"][test] = energies(kin_prop[s_prop], vehicle, "proposed", test)
-        pred["gnss_unbiased"][test] = energies(kin_prop[s_unb], vehicle, "unbiased", test)
-        pred["gnss_two_point"][test] = energies(kin_two[s_two], vehicle, "two_point", test)
+        pred["gnss_proposed"][test] = predict(kin_prop, s_prop, "proposed")
+        pred["gnss_unbiased"][test] = predict(kin_prop, s_unb, "unbiased")
+        pred["gnss_two_point"][test] = predict(kin_two, s_two, "two_point")
         pred["can_speed"][test] = energies(kin_can, vehicle, "can_speed", test)
         pred["gnss_proposed_auto"][test] = energies(kin_auto, vehicle, "proposed", test)
         wh_per_m = truth[train].sum() / dist[train].sum()
         pred["wh_per_km"][test] = wh_per_m * dist[test]
-        chosen_q[test] = [kin_prop[s_prop][i].Q for i in test]
+        chosen_q[test] = [kin_prop[s_prop[0]][i].Q for i in test]
         fold_settings.append(
             {
                 "fold": k,
                 "test_trips": [ids[i] for i in test],
                 "vehicle": vehicle.to_dict(),
                 "wh_per_km": float(wh_per_m * 1000.0),
-                "gnss_proposed": _setting_dict(s_prop),
-                "gnss_unbiased": _setting_dict(s_unb),
-                "gnss_two_point": {"glitch_threshold": s_two},
+                "speed_scale": scale_fold,
+                "gnss_proposed": _setting_dict(*s_prop),
+                "gnss_unbiased": _setting_dict(*s_unb),
+                "gnss_two_point": {"glitch_threshold": s_two[0], "speed_scale": s_two[1]},
                 "training_mean_accuracy_pct": {
                     "gnss_proposed": sc_prop,
                     "gnss_unbiased": sc_unb,
@@ -286,9 +333,7 @@ def validate_motives(
                 fold_settings[-1]["vehicle_both"] = vehicles["both"].to_dict()
             for src, veh in vehicles.items():
                 src_pred[src]["can_speed"][test] = energies(kin_can, veh, "can_speed", test)
-                src_pred[src]["gnss_proposed"][test] = energies(
-                    kin_prop[s_prop], veh, "proposed", test
-                )
+                src_pred[src]["gnss_proposed"][test] = predict(kin_prop, s_prop, "proposed", veh)
         note(f"fold {k + 1}/{folds} done")
 
     rows = np.arange(n)
@@ -339,8 +384,11 @@ def validate_motives(
                 _setting_dict((None, q, None))["acceleration_Q"] for q in qa_candidates
             ],
             "glitch_candidates": list(glitch_candidates),
+            "speed_scale_candidates": [bool(f) for f in speed_scale_candidates],
             "calibration": "road trips of the training folds, CAN speed, mass fixed 1919 kg",
-            "selection": "Q, Qa and glitch filter per fold by mean accuracy on training trips",
+            "selection": (
+                "Q, Qa, glitch filter and speed scale per fold by mean accuracy on training trips"
+            ),
         },
         "goal": goal,
         "calibration_sources": sources,
@@ -349,11 +397,28 @@ def validate_motives(
     }
 
 
-def _setting_dict(setting) -> dict:
+def _setting_dict(setting, speed_scale=None) -> dict:
     q, qa, glitch = setting
     if not isinstance(qa, int):
         qa = [[None if u == float("inf") else u, k] for u, k in qa]
-    return {"Q": "auto" if q is None else q, "acceleration_Q": qa, "glitch_threshold": glitch}
+    out = {"Q": "auto" if q is None else q, "acceleration_Q": qa, "glitch_threshold": glitch}
+    if speed_scale is not None:
+        out["speed_scale"] = bool(speed_scale)
+    return out
+
+
+def _rescaled(kin, scale: float):
+    """Kinematics with speed, acceleration and distance multiplied by ``scale`` (grade kept)."""
+    if scale == 1.0:
+        return kin
+    return dataclasses.replace(
+        kin,
+        distance_m=kin.distance_m * scale,
+        speed_mps=kin.speed_mps * scale,
+        acceleration_mps2=kin.acceleration_mps2 * scale,
+        sigma_v_mps=kin.sigma_v_mps * scale,
+        sigma_a_mps2=kin.sigma_a_mps2 * scale,
+    )
 
 
 def _lab_tests(data_dir) -> list:

@@ -101,3 +101,65 @@ def test_plot(result, tmp_path):
     out = tmp_path / "v.png"
     plot_validation(result, out)
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_speed_scale_recomputed_from_training_distances(result, motives_dir):
+    """The fold's speed scale is sum CAN distance / sum GNSS distance over its training trips,
+    and a prediction made with it equals the pipeline run on rescaled kinematics."""
+    import dataclasses
+
+    from energy_model.extended import VehicleModel
+    from energy_model.readers import list_motives_trips, read_motives_trip
+    from energy_model.trip_energy import (
+        energy_from_kinematics,
+        gnss_kinematics,
+        sample_intervals,
+    )
+    from energy_model.validation import GNSS_LAG_S
+
+    files = list_motives_trips(motives_dir)
+    rows = {r["trip"]: r for r in result["per_trip"]}
+    for fold in result["fold_settings"]:
+        train = [t for t in IDS if t not in fold["test_trips"]]
+        can = 0.0
+        for t in train:
+            tr = read_motives_trip(files[t])
+            can += float(np.dot(tr.channels["speed_mps"], sample_intervals(tr.time_s)))
+        gnss = sum(rows[t]["gnss_distance_m"] for t in train)
+        assert_allclose(fold["speed_scale"], can / gnss, rtol=1e-12)
+        assert 0.95 < fold["speed_scale"] < 1.0  # GNSS tracks are longer than CAN distance
+        setting = fold["gnss_proposed"]
+        scale = fold["speed_scale"] if setting["speed_scale"] else 1.0
+        qa = setting["acceleration_Q"]
+        if not isinstance(qa, int):
+            qa = tuple((float("inf") if u is None else u, k) for u, k in qa)
+        vehicle = VehicleModel(**fold["vehicle"])
+        for t in fold["test_trips"]:
+            g = setting["glitch_threshold"]
+            kin = gnss_kinematics(
+                read_motives_trip(files[t]),
+                Q=None if setting["Q"] == "auto" else setting["Q"],
+                acceleration_Q=qa,
+                gnss_lag_s=GNSS_LAG_S,
+                repair_glitches=g is not None,
+                glitch_threshold=3.0 if g is None else g,
+            )
+            kin = dataclasses.replace(
+                kin,
+                speed_mps=kin.speed_mps * scale,
+                acceleration_mps2=kin.acceleration_mps2 * scale,
+                distance_m=kin.distance_m * scale,
+            )
+            est = energy_from_kinematics(kin, vehicle, "proposed").energy_wh
+            assert_allclose(rows[t]["predicted_wh"]["gnss_proposed"], est, rtol=1e-9)
+
+
+def test_speed_scale_candidates_checked(motives_dir):
+    with pytest.raises(ValueError, match="speed_scale_candidates"):
+        validate_motives(
+            motives_dir, folds=2, trip_ids=IDS, **{**SMALL, "speed_scale_candidates": (0.98,)}
+        )
+    with pytest.raises(ValueError, match="speed_scale_candidates"):
+        validate_motives(
+            motives_dir, folds=2, trip_ids=IDS, **{**SMALL, "speed_scale_candidates": ()}
+        )
