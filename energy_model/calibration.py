@@ -193,6 +193,13 @@ class CalibrationResult:
         ``can`` (on-board speed) or ``gnss`` (positions, as at estimation time).
     ci_method : str
         ``cluster-robust`` or ``naive`` (too few clusters).
+    options : dict
+        Options the calibration ran with.
+    gnss_speed_scale : float or None
+        With ``speed_source="can"``: ``sum on-board distance / sum GNSS distance`` over the
+        road trips with positions (None without any), the factor that maps GNSS speeds onto
+        the speed scale the parameters refer to
+        (:func:`energy_model.trip_energy.rescale_kinematics`) [-].
     """
 
     vehicle: VehicleModel
@@ -211,6 +218,7 @@ class CalibrationResult:
     speed_source: str
     ci_method: str
     options: dict = field(default_factory=dict)
+    gnss_speed_scale: float | None = None
 
     def to_dict(self) -> dict:
         """JSON-ready summary."""
@@ -231,6 +239,7 @@ class CalibrationResult:
             "speed_source": self.speed_source,
             "ci_method": self.ci_method,
             "options": dict(self.options),
+            "gnss_speed_scale": self.gnss_speed_scale,
         }
 
 
@@ -296,6 +305,20 @@ def calibration_samples(
         np.asarray(unit.channels["power_w"], dtype=float),
         _steps(unit.time_s),
     )
+
+
+def _gnss_speed_scale(units) -> float | None:
+    """``sum on-board distance / sum GNSS distance`` over the road trips that have both."""
+    from .trip_energy import gnss_distance_m, sample_intervals
+
+    can = gnss = 0.0
+    for unit in units:
+        if isinstance(unit, Trace) and "speed_mps" in unit.channels:
+            d = gnss_distance_m(unit)
+            if d > 0:
+                can += float(np.dot(unit.channels["speed_mps"], sample_intervals(unit.time_s)))
+                gnss += d
+    return can / gnss if gnss > 0 and can > 0 else None
 
 
 def _unit_name(unit, i: int) -> str:
@@ -485,6 +508,7 @@ def calibrate(
         energy_rel[name] = e_mod / e_meas - 1.0 if e_meas != 0 else float("nan")
     source = "both" if len(kinds) == 2 else next(iter(kinds))
     return CalibrationResult(
+        gnss_speed_scale=_gnss_speed_scale(units) if speed_source == "can" else None,
         vehicle=vehicle,
         parameters=params,
         std_errors=std_errors,

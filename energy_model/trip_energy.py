@@ -51,7 +51,7 @@ that speed to its last sample).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -74,6 +74,7 @@ __all__ = [
     "estimate_trip_energy",
     "energy_from_kinematics",
     "gnss_distance_m",
+    "rescale_kinematics",
     "as_vehicle_model",
     "acceleration_variance_target",
     "sample_intervals",
@@ -307,6 +308,39 @@ def gnss_distance_m(trace: Trace) -> float:
     if idx.size < 2:
         return 0.0
     return float(_fix_distances(trace, idx)[-1])
+
+
+def rescale_kinematics(kin: GnssKinematics, scale: float) -> GnssKinematics:
+    """Kinematics on another speed scale: speed, acceleration and distance times ``scale``.
+
+    A vehicle calibrated on its on-board speed has ``Kv`` and ``Kt`` referred to that speed's
+    scale; GNSS speeds of the same drives differ from it by a near-constant factor (on the
+    MOTIVES car GNSS tracks are 0.8-1.5 % longer than the integrated on-board speed). With
+    ``scale = sum on-board distance / sum GNSS distance`` over the calibration trips
+    (:attr:`energy_model.calibration.CalibrationResult.gnss_speed_scale`), GNSS kinematics
+    are mapped onto the calibration's scale before the model is evaluated. The grade
+    (a ratio of heights to distance) and the times are kept; the predicted stds scale too.
+
+    Parameters
+    ----------
+    kin : GnssKinematics
+        Kinematics from :func:`gnss_kinematics`.
+    scale : float
+        Speed factor, ``0.5 < scale < 2`` [-].
+    """
+    c = float(scale)
+    if not np.isfinite(c) or not 0.5 < c < 2.0:
+        raise ValueError(f"speed_scale must be a factor between 0.5 and 2, got {scale!r}")
+    if c == 1.0:
+        return kin
+    return replace(
+        kin,
+        distance_m=kin.distance_m * c,
+        speed_mps=kin.speed_mps * c,
+        acceleration_mps2=kin.acceleration_mps2 * c,
+        sigma_v_mps=kin.sigma_v_mps * c,
+        sigma_a_mps2=kin.sigma_a_mps2 * c,
+    )
 
 
 def _hampel_increments(u: np.ndarray, threshold: float, half_window: int = 2):
@@ -819,6 +853,7 @@ def estimate_trip_energy(
     target_velocity_variance: float = 1.0,
     target_acceleration_variance: float | None = None,
     q_reference: str | None = None,
+    speed_scale: float = 1.0,
 ) -> TripEstimate:
     """Trip energy [Wh] and average power [W] from GNSS alone and a calibrated vehicle.
 
@@ -862,6 +897,10 @@ def estimate_trip_energy(
         the vehicle (above).
     gnss_lag_s, repair_glitches, glitch_threshold, grade_window_m, target_velocity_variance
         As in :func:`gnss_kinematics`.
+    speed_scale : float
+        Factor mapping GNSS speeds onto the vehicle calibration's speed scale
+        (:func:`rescale_kinematics`; the calibration's ``gnss_speed_scale``); 1 keeps them.
+        Not applied to ``method="can_speed"`` [-].
 
     Returns
     -------
@@ -879,6 +918,10 @@ def estimate_trip_energy(
             f"{q_reference!r}"
         )
     if method == "can_speed":
+        if speed_scale != 1.0:
+            raise ValueError(
+                f"speed_scale maps GNSS speeds; method 'can_speed' has none: got {speed_scale!r}"
+            )
         kin = can_kinematics(trace, grade_window_m=grade_window_m)
     else:
         if method == "two_point":
@@ -904,6 +947,7 @@ def estimate_trip_energy(
             target_acceleration_variance=target_acceleration_variance,
             q_reference=q_reference,
         )
+        kin = rescale_kinematics(kin, speed_scale)
     return energy_from_kinematics(kin, model, method)
 
 

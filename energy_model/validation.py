@@ -49,8 +49,6 @@ the candidates: a weaker separation, stated as such.
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 
 from .consumption import accuracy_pct
@@ -179,11 +177,11 @@ def validate_motives(
     from .calibration import calibrate
     from .readers import read_motives_trip
     from .trip_energy import (
-        _steps,
         can_kinematics,
         energy_from_kinematics,
         gnss_distance_m,
         gnss_kinematics,
+        rescale_kinematics,
     )
 
     note = progress or (lambda _msg: None)
@@ -214,9 +212,6 @@ def validate_motives(
         bad = [ids[i] for i in np.flatnonzero(truth <= 0)]
         raise ValueError(f"trips with non-positive measured energy cannot be scored: {bad}")
     dist = np.array([gnss_distance_m(tr) for tr in traces])
-    can_dist = np.array(
-        [float(np.dot(tr.channels["speed_mps"], _steps(tr.time_s))) for tr in traces]
-    )
     note(f"read {n} trips")
 
     def gkin(tr, Q, Qa, glitch):
@@ -246,7 +241,9 @@ def validate_motives(
     def energies(kins, vehicle, method, rows, scale=1.0):
         return np.array(
             [
-                energy_from_kinematics(_rescaled(kins[i], scale), vehicle, method).energy_wh
+                energy_from_kinematics(
+                    rescale_kinematics(kins[i], scale), vehicle, method
+                ).energy_wh
                 for i in rows
             ]
         )
@@ -274,7 +271,7 @@ def validate_motives(
         cal = calibrate([traces[i] for i in train], grade_window_m=grade_window_m)
         vehicle = cal.vehicle
         # Calibration speed (on-board) per GNSS speed, from the training trips' distances.
-        scale_fold = float(can_dist[train].sum() / dist[train].sum())
+        scale_fold = float(cal.gnss_speed_scale)
 
         def scale_of(flag, scale_fold=scale_fold):
             return scale_fold if flag else 1.0
@@ -405,20 +402,6 @@ def _setting_dict(setting, speed_scale=None) -> dict:
     if speed_scale is not None:
         out["speed_scale"] = bool(speed_scale)
     return out
-
-
-def _rescaled(kin, scale: float):
-    """Kinematics with speed, acceleration and distance multiplied by ``scale`` (grade kept)."""
-    if scale == 1.0:
-        return kin
-    return dataclasses.replace(
-        kin,
-        distance_m=kin.distance_m * scale,
-        speed_mps=kin.speed_mps * scale,
-        acceleration_mps2=kin.acceleration_mps2 * scale,
-        sigma_v_mps=kin.sigma_v_mps * scale,
-        sigma_a_mps2=kin.sigma_a_mps2 * scale,
-    )
 
 
 def _lab_tests(data_dir) -> list:

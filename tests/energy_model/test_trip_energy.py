@@ -408,3 +408,51 @@ def test_stop_at_the_end_of_the_trace():
     braking = (t >= 102) & (t <= 104)
     assert_allclose(kin.speed_mps[braking], v[braking], atol=0.6)
     assert_allclose(kin.acceleration_mps2[braking], -1.0, atol=0.35)
+
+
+def test_rescale_kinematics_and_errors():
+    from energy_model.trip_energy import rescale_kinematics
+
+    trace, _, _ = _trip(0, n=400)
+    kin = gnss_kinematics(trace)
+    assert rescale_kinematics(kin, 1.0) is kin
+    half = rescale_kinematics(kin, 0.98)
+    assert_allclose(half.speed_mps, 0.98 * kin.speed_mps)
+    assert_allclose(half.acceleration_mps2, 0.98 * kin.acceleration_mps2)
+    assert_allclose(half.distance_m, 0.98 * kin.distance_m)
+    assert_allclose(half.slope_rad, kin.slope_rad)
+    assert_allclose(half.time_s, kin.time_s)
+    for bad in (0.0, -1.0, 2.5, float("nan")):
+        with pytest.raises(ValueError, match="speed_scale"):
+            rescale_kinematics(kin, bad)
+    with pytest.raises(ValueError, match="speed_scale"):
+        estimate_trip_energy(trace, CAR, method="can_speed", speed_scale=0.98)
+    est = estimate_trip_energy(trace, CAR, speed_scale=0.98)
+    direct = estimate_trip_energy(trace, CAR)
+    assert est.distance_m == pytest.approx(0.98 * direct.distance_m)
+
+
+def test_speed_scale_of_a_low_reading_on_board_speed():
+    """Simulate, calibrate, recover: an on-board speed reading 2 % low makes the calibrated
+    parameters refer to its scale; the calibration's gnss_speed_scale recovers the 0.98 and
+    mapping GNSS speeds with it predicts a new trip's energy better than leaving them."""
+    from dataclasses import replace as dc_replace
+
+    from energy_model.calibration import calibrate
+
+    def low_reading(trace):
+        ch = dict(trace.channels)
+        ch["speed_mps"] = 0.98 * ch["speed_mps"]
+        return dc_replace(trace, channels=ch)
+
+    train = [low_reading(_trip(seed, n=1200)[0]) for seed in (10, 11, 12, 13)]
+    cal = calibrate(train, mass_kg=CAR.mass_kg)
+    assert_allclose(cal.gnss_speed_scale, 0.98, rtol=5e-3)
+    assert cal.to_dict()["gnss_speed_scale"] == cal.gnss_speed_scale
+    trace, truth, _ = _trip(14, n=1200)
+    scaled = estimate_trip_energy(trace, cal.vehicle, speed_scale=cal.gnss_speed_scale)
+    plain = estimate_trip_energy(trace, cal.vehicle)
+    assert abs(scaled.energy_wh / truth - 1) < abs(plain.energy_wh / truth - 1)
+    assert accuracy_pct(scaled.energy_wh, truth) > 98.0
+    # GNSS-based calibrations have no on-board scale to map onto.
+    assert calibrate(train[:2], mass_kg=CAR.mass_kg, speed_source="gnss").gnss_speed_scale is None
