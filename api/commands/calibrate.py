@@ -21,6 +21,14 @@ ratio, so only that ratio is identifiable.
 
 --motives defaults to the EVPLAN_MOTIVES environment variable. --out writes the vehicle in
 the planner's JSON form, usable by `evplan estimate --vehicle` and `evplan route`.
+
+Road trips with both an on-board speed and positions also give gnss_speed_scale, the
+on-board per GNSS distance (0.986 on the MOTIVES car): the parameters refer to the on-board
+speed's scale, and GNSS speeds are multiplied by it at estimation. The --json output is a
+full calibration result; given to `evplan estimate --vehicle`, its scale is applied:
+
+  evplan calibrate --motives DIR --json > calibration.json
+  evplan estimate trip.csv --vehicle calibration.json --motives-settings
 """
 
 
@@ -89,6 +97,11 @@ def run(args) -> int:
         print(f"  {name:24s} {value:12.6g}   95 % CI [{lo:.6g}, {hi:.6g}]")
     for name, value in result.fixed.items():
         print(f"  {name:24s} {value:12.6g}   (fixed)")
+    if result.gnss_speed_scale is not None:
+        print(
+            f"  {'gnss_speed_scale':24s} {result.gnss_speed_scale:12.6g}   (on-board per GNSS "
+            "distance: evplan estimate --speed-scale, or give this result as --vehicle)"
+        )
     print("identifiability:")
     for name, text in result.identifiability.items():
         print(f"  {name}: {text}")

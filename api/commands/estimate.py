@@ -28,6 +28,11 @@ the default) or, with --auto-q speed, from an independent speed in the trace (an
 RMC speed over ground, a CSV speed_mps column): the queue whose speed is closest to it.
 
   evplan estimate drive.nmea --vehicle vehicle.json --auto-q speed
+
+--speed-scale C multiplies the GNSS speeds (and accelerations, distance) by C, the
+calibration's gnss_speed_scale, so that they are on the speed scale the vehicle was
+calibrated on; a full calibration result (`evplan calibrate --json`) as --vehicle supplies
+it.
 """
 
 
@@ -71,22 +76,46 @@ def add_arguments(parser) -> None:
         help="use the queue settings cross-validated on the MOTIVES trips (1 Hz car logs): "
         "automatic Q, speed-banded acceleration queue, no glitch filter, 0.13 s lag",
     )
+    parser.add_argument(
+        "--speed-scale",
+        type=float,
+        default=None,
+        metavar="C",
+        help="multiply GNSS speeds by C to map them onto the speed scale the vehicle was "
+        "calibrated on (the calibration's gnss_speed_scale; default: taken from a full "
+        "calibration result given as --vehicle, else 1)",
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+def _read_vehicle_file(path):
+    p = Path(path)
+    if not p.is_file():
+        raise ValueError(f"--vehicle: file not found: {path}")
+    try:
+        return json.loads(p.read_text(encoding="utf-8"))
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{path}:{exc.lineno}: invalid JSON: {exc.msg}") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{path}: cannot read vehicle file: {exc}") from None
+
+
+def calibration_speed_scale(path) -> float | None:
+    """The ``gnss_speed_scale`` of a full calibration result file (None if absent)."""
+    data = _read_vehicle_file(path)
+    value = data.get("gnss_speed_scale") if isinstance(data, dict) else None
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"{path}: gnss_speed_scale must be a number, got {value!r}")
+    return float(value)
 
 
 def load_vehicle(path, terrain=None):
     """Read a vehicle JSON file (calibration output or planner vehicle) as a VehicleModel."""
     from energy_model.extended import VehicleModel
 
-    p = Path(path)
-    if not p.is_file():
-        raise ValueError(f"--vehicle: file not found: {path}")
-    try:
-        data = json.loads(p.read_text(encoding="utf-8"))
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"{path}:{exc.lineno}: invalid JSON: {exc.msg}") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ValueError(f"{path}: cannot read vehicle file: {exc}") from None
+    data = _read_vehicle_file(path)
     if isinstance(data, dict) and isinstance(data.get("vehicle"), dict):
         data = data["vehicle"]  # a full calibration result
     if not isinstance(data, dict):
@@ -148,6 +177,16 @@ def run(args) -> int:
             options.pop("Q", None)
     if auto_q == "speed":
         options["q_reference"] = "speed_mps"
+    scale = getattr(args, "speed_scale", None)
+    if scale is None and args.method != "can_speed":
+        scale = calibration_speed_scale(args.vehicle)
+    if scale is not None:
+        if not math.isfinite(scale) or not 0.5 < scale < 2.0:
+            raise ValueError(f"--speed-scale must be a factor between 0.5 and 2, got {scale}")
+        if args.method == "can_speed" and scale != 1.0:
+            raise ValueError("--speed-scale maps GNSS speeds; --method can_speed has none")
+        if args.method != "can_speed":
+            options["speed_scale"] = scale
     est = estimate_trip_energy(trace, vehicle, method=args.method, **options)
     noise = est.noise_sigma_m if math.isfinite(est.noise_sigma_m) else None
     out = {
@@ -160,6 +199,7 @@ def run(args) -> int:
         "Q": est.Q,
         "q_rule": _Q_RULES.get(getattr(est, "q_rule", "given"), "given"),
         "noise_sigma_m": noise,
+        "speed_scale": options.get("speed_scale", 1.0),
         "points": len(trace),
     }
     if args.json:
@@ -171,4 +211,6 @@ def run(args) -> int:
         print(f"average power  {est.average_power_w:.1f} W")
         print(f"duration       {est.duration_s:.0f} s")
         print(f"distance       {est.distance_m:.0f} m")
+        if out["speed_scale"] != 1.0:
+            print(f"speed scale    {out['speed_scale']:.4f} (GNSS speeds onto the calibration's)")
     return 0

@@ -145,3 +145,40 @@ def test_validate_gsdc_json(capsys, gsdc_dir):
     assert len(lines) == 1
     res = json.loads(lines[0])
     assert res["pairs"] >= 1 and res["results"]
+
+
+def test_calibration_result_carries_its_speed_scale(capsys, motives_dir, tmp_path):
+    """`calibrate --json` reports gnss_speed_scale; as --vehicle it is applied by estimate,
+    equal to passing --speed-scale by hand and to the library call with speed_scale."""
+    from energy_model.calibration import calibrate
+    from energy_model.readers import list_motives_trips, read_motives_trip
+    from energy_model.trip_energy import MOTIVES_SETTINGS, estimate_trip_energy
+
+    code, out, _ = _run(capsys, ["calibrate", "--motives", str(motives_dir), "--trips", "3",
+                                 "--json"])  # fmt: skip
+    assert code == 0
+    res = json.loads(out)
+    files = list(list_motives_trips(motives_dir).values())[:3]
+    cal = calibrate([read_motives_trip(p) for p in files])
+    assert res["gnss_speed_scale"] == pytest.approx(cal.gnss_speed_scale, rel=1e-12)
+    assert 0.97 < res["gnss_speed_scale"] < 1.0
+    full = tmp_path / "calibration.json"
+    full.write_text(out)
+    trip = motives_dir / "trips" / "050.csv.gz"
+    argv = ["estimate", str(trip), "--json", "--motives-settings"]
+    code, out, _ = _run(capsys, [*argv, "--vehicle", str(full)])
+    assert code == 0
+    auto = json.loads(out)
+    assert auto["speed_scale"] == pytest.approx(cal.gnss_speed_scale)
+    code, out, _ = _run(capsys, [*argv, "--vehicle", str(full), "--speed-scale", "1"])
+    plain = json.loads(out)
+    assert plain["speed_scale"] == 1.0 and plain["energy_wh"] != auto["energy_wh"]
+    lib = estimate_trip_energy(
+        read_motives_trip(trip), cal.vehicle, speed_scale=cal.gnss_speed_scale, **MOTIVES_SETTINGS
+    )
+    assert auto["energy_wh"] == pytest.approx(lib.energy_wh, rel=1e-9)
+    code, _, err = _run(capsys, [*argv, "--vehicle", str(full), "--speed-scale", "3"])
+    assert code == 2 and "--speed-scale" in err
+    code, _, err = _run(capsys, ["estimate", str(trip), "--vehicle", str(full), "--method",
+                                 "can_speed", "--speed-scale", "0.98"])  # fmt: skip
+    assert code == 2 and "can_speed" in err
