@@ -830,13 +830,16 @@ def _estimate(
     Q: int | None,
     include_series: bool,
     auto_q: str = "noise",
+    speed_scale: float = 1.0,
 ) -> dict:
     """The estimate response; ``auto_q="speed"`` chooses Q against the ``speed_mps`` channel
     (checked beforehand by :func:`_check_speed_channel`)."""
     from energy_model.trip_energy import estimate_trip_energy
 
     q_reference = "speed_mps" if auto_q == "speed" else None
-    est = estimate_trip_energy(trace, vehicle_model, method=method, Q=Q, q_reference=q_reference)
+    est = estimate_trip_energy(
+        trace, vehicle_model, method=method, Q=Q, q_reference=q_reference, speed_scale=speed_scale
+    )
     t = est.time_s
     out = {
         "energy_wh": _finite(est.energy_wh),
@@ -848,6 +851,7 @@ def _estimate(
         "noise_sigma_m": _finite(est.noise_sigma_m),
         "method": str(est.method),
         "points": len(trace),
+        "speed_scale": float(speed_scale),
         "series": None,
     }
     if include_series:
@@ -880,6 +884,12 @@ _MULTIPART_SCHEMA = {
             "enum": ["noise", "speed"],
             "description": 'How Q is chosen when absent: "noise" (default) or "speed" (against '
             "the file's speed channel: NMEA RMC speed over ground, a CSV speed_mps column)",
+        },
+        "speed_scale": {
+            "type": "number",
+            "exclusiveMinimum": 0.5,
+            "exclusiveMaximum": 2.0,
+            "description": "Factor mapping GNSS speeds onto the vehicle calibration's speed scale",
         },
         "include_series": {"type": "boolean"},
     },
@@ -1315,7 +1325,15 @@ def create_app(
             vehicle = service.vehicle(req.vehicle, req.vehicle_id)
             model = _vehicle_model(vehicle, req.terrain, ("body",))
             with _numeric_failures(("body", "trace")):
-                return _estimate(trace, model, req.method, req.Q, req.include_series, req.auto_q)
+                return _estimate(
+                    trace,
+                    model,
+                    req.method,
+                    req.Q,
+                    req.include_series,
+                    req.auto_q,
+                    req.speed_scale,
+                )
 
         return await run_in_threadpool(compute)
 
@@ -1459,6 +1477,7 @@ def _calibrate_series(req: s.CalibrationRequest, service: _Service) -> tuple[dic
         "parameters": params,
         "identifiability": {str(k): str(v) for k, v in res.identifiability.items()},
         "residual_rms_w": _finite(res.residual_rms_w),
+        "gnss_speed_scale": _finite(res.gnss_speed_scale),
     }
     return out, fitted
 
@@ -1515,7 +1534,7 @@ async def _estimate_from_form(request: Request, service: _Service):
             ]
         )
     fields: dict[str, Any] = {}
-    for key in ("vehicle_id", "terrain", "method", "Q", "auto_q", "include_series"):
+    for key in ("vehicle_id", "terrain", "method", "Q", "auto_q", "speed_scale", "include_series"):
         value = form.get(key)
         if isinstance(value, str) and value != "":
             fields[key] = value

@@ -211,6 +211,15 @@ class EstimateRequest(_Request):
         "or for NMEA uploads the receiver's RMC speed over ground; needs that channel, not "
         'with Q, nor with method "two_point", whose Q is 1)',
     )
+    speed_scale: float = Field(
+        1.0,
+        gt=0.5,
+        lt=2.0,
+        allow_inf_nan=False,
+        description="Factor mapping GNSS speeds (and accelerations, distance) onto the speed "
+        "scale the vehicle was calibrated on: a calibration's gnss_speed_scale (on-board per "
+        "GNSS distance of its trips); 1 leaves them [-]",
+    )
     include_series: bool = Field(True, description="Return the per-sample series")
 
     @model_validator(mode="after")
@@ -255,6 +264,7 @@ class EstimateResponse(BaseModel):
     )
     method: str
     points: int = Field(description="Number of trace samples")
+    speed_scale: float = Field(1.0, description="Speed factor applied to the GNSS kinematics [-]")
     series: EstimateSeries | None = None
 
 
@@ -396,6 +406,11 @@ class CalibrationResponse(BaseModel):
         None, description="With series: what each parameter can and cannot be told apart from"
     )
     residual_rms_w: float | None = Field(None, description="RMS of model minus measured power [W]")
+    gnss_speed_scale: float | None = Field(
+        None,
+        description='With series and speed_source "speed": on-board per GNSS distance of the '
+        "drives, the speed_scale to estimate with from positions [-]",
+    )
     trials: int
     vehicle: Vehicle | None = Field(None, description="The calibrated vehicle, if a base was given")
     vehicle_id: str | None = None
