@@ -36,9 +36,11 @@ Findings on the 104 trips (``evplan validate motives --model-study --json``, see
 
 * cross-validated median accuracy, CAN speed: 96.74-97.15 % over the variants (baseline
   96.91); GNSS (the fixed setting of :func:`run_model_study`, vehicle calibrated on the GNSS
-  kinematics themselves): 96.18-96.86 % (baseline 96.82, but worst 84.84 %, against 96.23 and
-  87.29 for the delivered pipeline, whose vehicle is calibrated on CAN speed). No variant
-  moves the median by more than its fold-to-fold noise (about 0.3-0.5 points);
+  kinematics themselves): 96.18-96.86 % (baseline 96.82, but worst 84.84 %). The delivered
+  pipeline (vehicle calibrated on CAN speed, GNSS speeds mapped onto its speed scale,
+  :func:`energy_model.validation.validate_motives`) reaches 97.11 % and 87.21 %; without
+  the speed scale, 96.23 % and 87.29 %. No model variant moves the median by more than its
+  fold-to-fold noise (about 0.3-0.5 points);
 * in-sample ceiling (calibrated on the scored trips, trip-energy objective): CAN speed 97.29 %
   (squared loss) and 97.40 % (soft-L1); GNSS 96.81 % and 96.75 %;
 * the baseline's per-trip residual with CAN speed is a mean power offset with a standard
