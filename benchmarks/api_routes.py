@@ -107,6 +107,21 @@ def _raw_floor_server(port: int) -> None:
         asyncio.run(serve())
 
 
+def _floor_latencies(command_for_port, cwd, env, bodies, passes: int = 5) -> list[float]:
+    """Start a floor server, send ``bodies`` one at a time (one warm-up pass, then ``passes``),
+    stop it; the pass of lowest p50 is returned: a floor is the least the round trip costs,
+    and wake-up latencies on a shared machine vary from pass to pass by a factor of two."""
+    port = _free_port()
+    proc = _start(command_for_port(port), cwd, env, port)
+    try:
+        requests = [_request_bytes(port, "/v1/routes", b) for b in bodies]
+        _run_load(port, requests, 1)
+        runs = [_run_load(port, requests, 1)[0] for _ in range(passes)]
+    finally:
+        _stop(proc)
+    return min(runs, key=lambda lat: _pct(lat, 50))
+
+
 def _start(cmd, cwd, env, port):
     proc = subprocess.Popen(cmd, cwd=cwd, env=env, start_new_session=True)
     deadline = time.monotonic() + 60
@@ -319,33 +334,18 @@ def main(argv=None) -> int:
         health, _ = _run_load(port, [_get_bytes(port, "/healthz")] * len(requests), 1)
     finally:
         _stop(server)
-    # the floor: the same requests to a constant-answer ASGI app on the same uvicorn setup
-    fport = _free_port()
-    fcmd = [sys.executable, "-m", "uvicorn", "api_routes:floor_app", "--port", str(fport)]
-    fcmd += ["--log-level", "warning", "--no-access-log"]
+    # the floors: the same requests, one at a time, to a constant-answer ASGI app on the same
+    # uvicorn setup, and to a bare asyncio server answering constant bytes
+    here = Path(__file__).resolve()
+    fcmd = [sys.executable, "-m", "uvicorn", "api_routes:floor_app", "--log-level", "warning"]
+    fcmd += ["--no-access-log"]
     for mod, opt in (("uvloop", "--loop"), ("httptools", "--http")):
         if importlib.util.find_spec(mod) is not None:
             fcmd += [opt, mod]
-    floor_server = _start(fcmd, Path(__file__).resolve().parent, env, fport)
-    try:
-        freqs = [_request_bytes(fport, "/v1/routes", b) for b in bodies]
-        _run_load(fport, freqs, 1)
-        floor, _ = _run_load(fport, freqs, 1)
-    finally:
-        _stop(floor_server)
-    rport = _free_port()
-    raw_server = _start(
-        [sys.executable, str(Path(__file__).resolve()), "--raw-floor-server", str(rport)],
-        ROOT,
-        env,
-        rport,
+    floor = _floor_latencies(lambda p: [*fcmd, "--port", str(p)], here.parent, env, bodies)
+    raw_floor = _floor_latencies(
+        lambda p: [sys.executable, str(here), "--raw-floor-server", str(p)], ROOT, env, bodies
     )
-    try:
-        rreqs = [_request_bytes(rport, "/v1/routes", b) for b in bodies]
-        _run_load(rport, rreqs, 1)
-        raw_floor, _ = _run_load(rport, rreqs, 1)
-    finally:
-        _stop(raw_server)
 
     def med(fn):
         return statistics.median(fn(*p) for p in passes)
@@ -400,9 +400,9 @@ def main(argv=None) -> int:
         print(f"GET /healthz c=1  p50 {out['healthz_sequential_p50_ms']:8.3f} ms "
               "(the round trip of the smallest request)")  # fmt: skip
         print(f"HTTP floor c=1    p50 {out['http_floor_sequential_p50_ms']:8.3f} ms "
-              "(constant-answer ASGI app, same server and client)")  # fmt: skip
+              "(constant-answer ASGI app, same server and client; best of 5)")  # fmt: skip
         print(f"bare floor c=1    p50 {out['transport_floor_sequential_p50_ms']:8.3f} ms "
-              "(constant bytes from a bare asyncio server: client and loopback only)")  # fmt: skip
+              "(bare asyncio server, constant bytes: client + loopback; best of 5)")  # fmt: skip
         print(f"HTTP overhead at p50 (c=1): {out['http_overhead_p50_ms']:.3f} ms = "
               f"{out['http_overhead_p50_pct']:.0f} % of the library call")  # fmt: skip
         print(f"per request at c={args.concurrency}: {per_request_ms:.3f} ms vs library mean "
