@@ -107,19 +107,17 @@ def _raw_floor_server(port: int) -> None:
         asyncio.run(serve())
 
 
-def _floor_latencies(command_for_port, cwd, env, bodies, passes: int = 5) -> list[float]:
+def _floor_latencies(command_for_port, cwd, env, bodies, passes: int) -> list[list[float]]:
     """Start a floor server, send ``bodies`` one at a time (one warm-up pass, then ``passes``),
-    stop it; the pass of lowest p50 is returned: a floor is the least the round trip costs,
-    and wake-up latencies on a shared machine vary from pass to pass by a factor of two."""
+    stop it; the latencies of each pass."""
     port = _free_port()
     proc = _start(command_for_port(port), cwd, env, port)
     try:
         requests = [_request_bytes(port, "/v1/routes", b) for b in bodies]
         _run_load(port, requests, 1)
-        runs = [_run_load(port, requests, 1)[0] for _ in range(passes)]
+        return [_run_load(port, requests, 1)[0] for _ in range(passes)]
     finally:
         _stop(proc)
-    return min(runs, key=lambda lat: _pct(lat, 50))
 
 
 def _start(cmd, cwd, env, port):
@@ -342,9 +340,15 @@ def main(argv=None) -> int:
     for mod, opt in (("uvloop", "--loop"), ("httptools", "--http")):
         if importlib.util.find_spec(mod) is not None:
             fcmd += [opt, mod]
-    floor = _floor_latencies(lambda p: [*fcmd, "--port", str(p)], here.parent, env, bodies)
+    floor = _floor_latencies(
+        lambda p: [*fcmd, "--port", str(p)], here.parent, env, bodies, args.repeat
+    )
     raw_floor = _floor_latencies(
-        lambda p: [sys.executable, str(here), "--raw-floor-server", str(p)], ROOT, env, bodies
+        lambda p: [sys.executable, str(here), "--raw-floor-server", str(p)],
+        ROOT,
+        env,
+        bodies,
+        args.repeat,
     )
 
     def med(fn):
@@ -375,8 +379,9 @@ def main(argv=None) -> int:
         },
     }
     out["healthz_sequential_p50_ms"] = _pct(health, 50)
-    out["http_floor_sequential_p50_ms"] = _pct(floor, 50)
-    out["transport_floor_sequential_p50_ms"] = _pct(raw_floor, 50)
+    # medians over passes, as for the other figures
+    out["http_floor_sequential_p50_ms"] = statistics.median(_pct(f, 50) for f in floor)
+    out["transport_floor_sequential_p50_ms"] = statistics.median(_pct(f, 50) for f in raw_floor)
     lp50 = out["library"]["p50_ms"]
     out["http_overhead_p50_ms"] = out["http_sequential"]["p50_ms"] - lp50
     out["http_overhead_p50_pct"] = 100.0 * out["http_overhead_p50_ms"] / lp50
@@ -400,9 +405,9 @@ def main(argv=None) -> int:
         print(f"GET /healthz c=1  p50 {out['healthz_sequential_p50_ms']:8.3f} ms "
               "(the round trip of the smallest request)")  # fmt: skip
         print(f"HTTP floor c=1    p50 {out['http_floor_sequential_p50_ms']:8.3f} ms "
-              "(constant-answer ASGI app, same server and client; best of 5)")  # fmt: skip
+              "(constant-answer ASGI app, same server and client)")  # fmt: skip
         print(f"bare floor c=1    p50 {out['transport_floor_sequential_p50_ms']:8.3f} ms "
-              "(bare asyncio server, constant bytes: client + loopback; best of 5)")  # fmt: skip
+              "(bare asyncio server, constant bytes: client + loopback)")  # fmt: skip
         print(f"HTTP overhead at p50 (c=1): {out['http_overhead_p50_ms']:.3f} ms = "
               f"{out['http_overhead_p50_pct']:.0f} % of the library call")  # fmt: skip
         print(f"per request at c={args.concurrency}: {per_request_ms:.3f} ms vs library mean "
