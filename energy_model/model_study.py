@@ -5,8 +5,10 @@ asks the follow-up question with the same folds: would a richer battery model or
 calibration objective do better? Every variant is calibrated on the training folds only and
 scored on the held-out fold (Eq. 5.1 per trip), for CAN speed and for GNSS kinematics. An
 *in-sample* fit (calibrated on all trips and scored on the same trips, with the trip-energy
-error itself as the objective) shows what the model family could reach if nothing were held
-out: an optimistic ceiling, not an estimate of accuracy.
+error itself as the objective) shows what the same kinematics and model could reach if
+nothing were held out: optimistic for that setting, not an estimate of accuracy, and not a
+bound for other pipelines (other kinematics settings, or the speed scale of
+:func:`~energy_model.validation.validate_motives`, do better).
 
 Variants
 --------
@@ -41,8 +43,9 @@ Findings on the 104 trips (``evplan validate motives --model-study --json``, see
   :func:`energy_model.validation.validate_motives`) reaches 97.11 % and 87.21 %; without
   the speed scale, 96.23 % and 87.29 %. No model variant moves the median by more than its
   fold-to-fold noise (about 0.3-0.5 points);
-* in-sample ceiling (calibrated on the scored trips, trip-energy objective): CAN speed 97.29 %
-  (squared loss) and 97.40 % (soft-L1); GNSS 96.81 % and 96.75 %;
+* in-sample fit (calibrated on the scored trips, trip-energy objective): CAN speed 97.29 %
+  (squared loss) and 97.40 % (soft-L1); GNSS with this module's fixed setting 96.81 % and
+  96.75 %;
 * the baseline's per-trip residual with CAN speed is a mean power offset with a standard
   deviation of 239 W over trips (10-90 %: -227 to +269 W), not explained by speed,
   acceleration, grade or, beyond a little, temperature: cabin climate, passengers, wind.
@@ -233,7 +236,7 @@ def run_model_study(
     -------
     dict
         ``{"trips", "folds", "seed", "gnss_setting", "cross_validated": {variant: {"can_speed":
-        summary, "gnss_proposed": summary}}, "in_sample_ceiling": {...},
+        summary, "gnss_proposed": summary}}, "in_sample_fit": {...},
         "trip_offset_w": {...}}``; a summary holds median, mean and worst accuracy [%].
     """
     from .readers import read_motives_trip
@@ -285,13 +288,13 @@ def run_model_study(
             cv[variant][src] = _summary(a)
         note(f"{variant} done")
 
-    ceiling = {}
+    in_sample = {}
     for variant in ("energy_objective", "energy_objective_robust"):
-        ceiling[variant] = {}
+        in_sample[variant] = {}
         for src, units in sources.items():
             p = _fit(variant, units, truth)
             est = np.array([_energy("baseline", p, s) for s in units])
-            ceiling[variant][src] = _summary(acc(est, truth))
+            in_sample[variant][src] = _summary(acc(est, truth))
     # Trip-level offset of the baseline (CAN speed, fitted on all trips): mean power error.
     units = sources["can_speed"]
     p = _fit("baseline", units, truth)
@@ -306,7 +309,7 @@ def run_model_study(
         "seed": int(seed),
         "gnss_setting": gs,
         "cross_validated": cv,
-        "in_sample_ceiling": ceiling,
+        "in_sample_fit": in_sample,
         "trip_offset_w": {
             "std": float(np.std(offset)),
             "p10": float(np.percentile(offset, 10)),
@@ -315,7 +318,7 @@ def run_model_study(
         },
         "note": (
             "cross_validated: calibrated on the training folds, scored on the held-out fold; "
-            "in_sample_ceiling: calibrated and scored on the same trips (optimistic); "
+            "in_sample_fit: calibrated and scored on the same trips (optimistic); "
             "ambient_hvac reads the temp_c channel and is not a GNSS-only method"
         ),
     }

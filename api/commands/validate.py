@@ -22,7 +22,7 @@ DESCRIPTION = """\
   evplan validate motives --data DIR --model-study --json
       The same folds for model variants (regeneration fade or cap, a moving-only load,
       trip-energy calibration objectives, an ambient-temperature climate load) with CAN
-      speed and GNSS kinematics, plus the in-sample ceiling of the model family.
+      speed and GNSS kinematics, plus in-sample fits (calibrated on the scored trips).
 
   evplan validate gsdc --data DIR --json
       Speed error of the estimators on the GSDC phone drives against the SPAN reference.
@@ -147,8 +147,8 @@ def _run_model_study(args, d: Path, ids) -> int:
 
     for name, by_src in result["cross_validated"].items():
         print(f"{name:26s} {fmt(by_src['can_speed']):>22s} {fmt(by_src['gnss_proposed']):>22s}")
-    for name, by_src in result["in_sample_ceiling"].items():
-        label = f"ceiling {name}"
+    for name, by_src in result["in_sample_fit"].items():
+        label = f"in-sample {name}"
         print(f"{label:26s} {fmt(by_src['can_speed']):>22s} {fmt(by_src['gnss_proposed']):>22s}")
     off = result["trip_offset_w"]
     print(

@@ -108,17 +108,17 @@ def test_study_baseline_matches_library_calibration(study, motives_dir):
     assert_allclose(got["worst_accuracy_pct"], acc.min(), atol=0.05)
 
 
-def test_study_shape_and_ceiling(study):
+def test_study_shape_and_in_sample_fit(study):
     assert study["trips"] == len(IDS) and study["folds"] == 3
     for by_src in study["cross_validated"].values():
         for s in by_src.values():
             assert s["worst_accuracy_pct"] <= s["median_accuracy_pct"] <= 100.0
     # The in-sample fit minimises the squared relative energy errors over the scored trips
-    # themselves, so its mean accuracy is the ceiling (mean |error| tracks the RMS closely).
+    # themselves, so its mean accuracy is at least the held-out one (mean |error| tracks the RMS).
     for src in ("can_speed", "gnss_proposed"):
-        ceiling = study["in_sample_ceiling"]["energy_objective"][src]["mean_accuracy_pct"]
+        in_sample = study["in_sample_fit"]["energy_objective"][src]["mean_accuracy_pct"]
         held_out = study["cross_validated"]["energy_objective"][src]["mean_accuracy_pct"]
-        assert ceiling >= held_out - 1e-6
+        assert in_sample >= held_out - 1e-6
     assert study["trip_offset_w"]["std"] > 0
 
 
