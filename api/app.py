@@ -638,6 +638,18 @@ def _not_modified(if_none_match: str | None, version: int) -> bool:
     return tags == "*" or any(o == str(version) for _, o in tags)
 
 
+def _read_condition(doc, what: str, doc_id: str, if_none_match: str | None):
+    """GET of a stored document: 404 when absent (a malformed ``If-None-Match`` is 422 in any
+    case); else its ``ETag`` headers and a 304 response when ``If-None-Match`` matches."""
+    if doc is None:
+        _parse_etags(if_none_match, "if-none-match")
+        raise _not_found(what, doc_id, ("path", f"{what}_id"))
+    etag = {"ETag": _etag(doc.version)}
+    if _not_modified(if_none_match, doc.version):
+        return etag, Response(status_code=304, headers=etag)
+    return etag, None
+
+
 def _id_path():
     return Path(..., pattern=s.ID_PATTERN, description="Stored document id")
 
@@ -1059,12 +1071,9 @@ def create_app(
     ):
         """The stored network with its version (also as the ``ETag`` header)."""
         doc = store.get(NETWORK, network_id)
-        if doc is None:
-            _parse_etags(if_none_match, "if-none-match")  # malformed is 422 in any case
-            raise _not_found("network", network_id, ("path", "network_id"))
-        etag = {"ETag": _etag(doc.version)}
-        if _not_modified(if_none_match, doc.version):
-            return Response(status_code=304, headers=etag)
+        etag, unchanged = _read_condition(doc, "network", network_id, if_none_match)
+        if unchanged is not None:
+            return unchanged
         head = json.dumps(_network_info(doc))[:-1]
         # The stored body is the validated NetworkSpec's JSON: embed it without re-parsing.
         return _json_response(f'{head}, "network": {doc.body}}}', headers=etag)
@@ -1234,12 +1243,9 @@ def create_app(
     ):
         """The stored vehicle with its version (also as the ``ETag`` header)."""
         doc = store.get(VEHICLE, vehicle_id)
-        if doc is None:
-            _parse_etags(if_none_match, "if-none-match")  # malformed is 422 in any case
-            raise _not_found("vehicle", vehicle_id, ("path", "vehicle_id"))
-        etag = {"ETag": _etag(doc.version)}
-        if _not_modified(if_none_match, doc.version):
-            return Response(status_code=304, headers=etag)
+        etag, unchanged = _read_condition(doc, "vehicle", vehicle_id, if_none_match)
+        if unchanged is not None:
+            return unchanged
         return JSONResponse(_vehicle_doc(doc), headers=etag)
 
     @app.delete(
