@@ -724,8 +724,7 @@ def _trace(t: s.TraceIn):
 
 
 def _vehicle_model(vehicle: Vehicle, terrain: str | None, loc):
-    """The energy_model vehicle for a planner vehicle on one terrain."""
-    from energy_model.extended import VehicleModel
+    """The vehicle restricted to one terrain (the one its estimate is on)."""
 
     if terrain is None:
         if len(vehicle.Kt) != 1:
@@ -751,18 +750,7 @@ def _vehicle_model(vehicle: Vehicle, terrain: str | None, loc):
                 }
             ]
         )
-    keys = (
-        "Km",
-        "Kv",
-        "Kt",
-        "mass_kg",
-        "drivetrain_efficiency",
-        "regen_efficiency",
-        "auxiliary_power_w",
-        "cruise_speed_mps",
-    )
-    data = {k: v for k, v in vehicle.model_dump().items() if k in keys and v is not None}
-    return VehicleModel.from_dict(data, terrain=terrain)
+    return vehicle.model_copy(update={"Kt": {terrain: vehicle.Kt[terrain]}})
 
 
 def _finite(x) -> float | None:
@@ -1451,6 +1439,7 @@ def _calibrate_series(req: s.CalibrationRequest, service: _Service) -> tuple[dic
                 traces,
                 mass_kg=req.vehicle.mass_kg,
                 speed_source=_SPEED_SOURCES[req.speed_source],
+                terrain=req.terrain,
             )
         except (ValueError, KeyError) as exc:
             msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else str(exc)
@@ -1464,7 +1453,11 @@ def _calibrate_series(req: s.CalibrationRequest, service: _Service) -> tuple[dic
         key = f"Kt[{terrain}]" if name == "Kt" else str(name)
         ci[key] = [_finite(p) for p in pair]
     model = res.vehicle
-    fitted = {"Km": float(model.Km), "Kv": float(model.Kv), "Kt": {terrain: float(model.Kt)}}
+    fitted = {
+        "Km": float(model.Km),
+        "Kv": float(model.Kv),
+        "Kt": {terrain: float(model.kt(terrain))},
+    }
     for key in ("drivetrain_efficiency", "regen_efficiency", "auxiliary_power_w"):
         if key in res.parameters:
             fitted[key] = float(getattr(model, key))

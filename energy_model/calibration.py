@@ -2,7 +2,7 @@
 
 Each 1 Hz sample gives speed ``v``, acceleration ``a``, grade ``theta`` and the measured
 battery power ``P`` (positive = discharge). The parameters of
-:func:`energy_model.extended.battery_power` are fitted by non-linear least squares over all
+:func:`energy_model.power.battery_power` are fitted by non-linear least squares over all
 samples (``scipy.optimize.least_squares``, bounded trust-region):
 
     min  sum_i (P_model(v_i, a_i, theta_i; p) - P_i)^2
@@ -86,9 +86,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .extended import VehicleModel, battery_power
+from .power import battery_power
 from .readers import LabTest
 from .trace import Trace
+from .vehicle import Vehicle
 
 __all__ = [
     "CalibrationResult",
@@ -165,8 +166,9 @@ class CalibrationResult:
 
     Parameters
     ----------
-    vehicle : VehicleModel
-        The calibrated vehicle (fixed values where not fitted).
+    vehicle : Vehicle
+        The calibrated vehicle (fixed values where not fitted; ``Kt`` under the calibration's
+        terrain label), ready for the planner, trip energy and storage.
     parameters : dict of str to float
         Fitted values, in model units (``Km`` [W/N^2], ``Kv`` [N s^2/m^2], ``Kt`` [N],
         efficiencies [-], ``auxiliary_power_w`` [W]).
@@ -202,7 +204,7 @@ class CalibrationResult:
         (:func:`energy_model.trip_energy.rescale_kinematics`) [-].
     """
 
-    vehicle: VehicleModel
+    vehicle: Vehicle
     parameters: dict
     std_errors: dict
     ci95: dict
@@ -223,7 +225,7 @@ class CalibrationResult:
     def to_dict(self) -> dict:
         """JSON-ready summary."""
         return {
-            "vehicle": self.vehicle.to_dict(),
+            "vehicle": self.vehicle.model_dump(),
             "parameters": dict(self.parameters),
             "std_errors": dict(self.std_errors),
             "ci95": {k: [lo, hi] for k, (lo, hi) in self.ci95.items()},
@@ -335,8 +337,9 @@ def calibrate(
     speed_source: str = "can",
     grade_window_m: float = 100.0,
     gnss_options: dict | None = None,
-    cruise_speed_mps: float = 10.0,
+    cruise_speed_mps: float | None = 10.0,
     initial: dict | None = None,
+    terrain: str = "road",
 ) -> CalibrationResult:
     """Fit the extended vehicle model to trips and/or dynamometer tests.
 
@@ -350,18 +353,21 @@ def calibrate(
     fit : sequence of str
         Parameters to fit, from :data:`FITTABLE`.
     fixed : dict, optional
-        Values for parameters not fitted (defaults: ``rotating_mass_factor`` 1,
-        ``regen_efficiency`` 1, ``drivetrain_efficiency`` 1, others 0).
+        Values for parameters not fitted (defaults: those of
+        :class:`~energy_model.vehicle.Vehicle`, i.e. ``rotating_mass_factor`` 1,
+        ``regen_efficiency`` 0 and ``auxiliary_power_w`` 0, and ``drivetrain_efficiency`` 1).
     speed_source : str
         ``"can"`` or ``"gnss"`` (see :func:`calibration_samples`).
     grade_window_m : float
         Elevation smoothing length [m].
     gnss_options : dict, optional
         Options of :func:`energy_model.trip_energy.gnss_kinematics` for ``"gnss"``.
-    cruise_speed_mps : float
+    cruise_speed_mps : float or None
         Planner cruise speed stored in the vehicle [m/s].
     initial : dict, optional
         Starting values for the fitted parameters.
+    terrain : str
+        Terrain label under which the fitted ``Kt`` is stored in the vehicle.
 
     Returns
     -------
@@ -390,14 +396,17 @@ def calibrate(
     mass_kg = float(fixed.pop("mass_kg", mass_kg))
     if not np.isfinite(mass_kg) or mass_kg <= 0:
         raise ValueError(f"mass_kg must be positive [kg], got {mass_kg!r}")
+    # Values of parameters not fitted: the vehicle's own defaults, and eta = 1 (Kv and Kt are
+    # battery-referred already; eta then only scales the grade and inertial forces).
+    defaults = Vehicle.model_fields
     base = {
         "Km": 0.0,
         "Kv": 0.0,
         "Kt": 0.0,
         "drivetrain_efficiency": 1.0,
-        "regen_efficiency": 1.0,
-        "auxiliary_power_w": 0.0,
-        "rotating_mass_factor": 1.0,
+        "regen_efficiency": defaults["regen_efficiency"].default,
+        "auxiliary_power_w": defaults["auxiliary_power_w"].default,
+        "rotating_mass_factor": defaults["rotating_mass_factor"].default,
     }
     base.update({k: float(v) for k, v in fixed.items()})
 
@@ -420,10 +429,11 @@ def calibrate(
     if v.size < len(fit) + 2:
         raise ValueError(f"only {v.size} samples for {len(fit)} parameters")
 
-    def vehicle_of(x) -> VehicleModel:
+    def vehicle_of(x) -> Vehicle:
         vals = dict(base)
         vals.update(dict(zip(fit, (float(xi) for xi in x), strict=True)))
-        return VehicleModel(mass_kg=mass_kg, cruise_speed_mps=cruise_speed_mps, **vals)
+        vals["Kt"] = {terrain: vals["Kt"]}
+        return Vehicle(mass_kg=mass_kg, cruise_speed_mps=cruise_speed_mps, **vals)
 
     def residual(x):
         return battery_power(vehicle_of(x), v, a, th) - P

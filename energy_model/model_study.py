@@ -13,7 +13,7 @@ bound for other pipelines (other kinematics settings, or the speed scale of
 Variants
 --------
 All share ``F = Kv v^2 + Kt cos(theta) + (m g sin(theta) + m a) / eta``, ``P = Km F^2 + F v``
-(:func:`energy_model.extended.electrical_power`, ``m`` fixed at 1919 kg) and add the
+(:func:`energy_model.power.electrical_power`, ``m`` fixed at 1919 kg) and add the
 auxiliary load ``P_aux``:
 
 * ``baseline``: ``P_bat = P`` (``P >= 0``) or ``eta_r P`` (``P < 0``); least squares on the

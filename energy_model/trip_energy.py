@@ -34,11 +34,11 @@ Pipeline (:func:`gnss_kinematics`), built for what real loggers do:
    ``q_reference`` naming a speed channel of the trace (a receiver's Doppler speed over
    ground, an on-board speed), from :func:`energy_model.noise.reference_queue_size`: the
    queue whose speed is closest (RMS) to that independent measurement (:func:`_reference_q`).
-7. **Grade** from elevation over distance (:func:`energy_model.extended.grade_from_elevation`;
+7. **Grade** from elevation over distance (:func:`energy_model.grade.grade_from_elevation`;
    elevation integer metres updating every 2-5 s is smoothed over ``grade_window_m``).
 
 :func:`estimate_trip_energy` feeds these into the extended model
-(:func:`energy_model.extended.battery_power`) and integrates the per-sample power over the
+(:func:`energy_model.power.battery_power`) and integrates the per-sample power over the
 time the trace covers, ``[t_0, t_end]`` with ``t_end = t_{n-1} + dt_nominal``:
 ``E = sum_i P_i dt_i / 3600`` [Wh], ``dt_i`` the time to the next sample and the nominal
 (median) step for the last one (:func:`sample_intervals`; a 1 Hz binned trip of ``n`` rows
@@ -55,13 +55,10 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .extended import (
-    VehicleModel,
-    battery_power,
-    grade_from_elevation,
-    unbiased_battery_power,
-)
+from .grade import grade_from_elevation
+from .power import battery_power, unbiased_battery_power
 from .trace import Trace
+from .vehicle import parse_vehicle
 
 __all__ = [
     "GnssKinematics",
@@ -75,7 +72,6 @@ __all__ = [
     "energy_from_kinematics",
     "gnss_distance_m",
     "rescale_kinematics",
-    "as_vehicle_model",
     "acceleration_variance_target",
     "sample_intervals",
 ]
@@ -207,17 +203,6 @@ def _check_trace(trace) -> Trace:
     if len(trace) < 3:
         raise ValueError(f"trace has {len(trace)} samples; at least 3 are needed")
     return trace
-
-
-def as_vehicle_model(vehicle, terrain: str = "road") -> VehicleModel:
-    """A :class:`VehicleModel` from itself or a dict (its ``to_dict`` or the planner JSON)."""
-    if isinstance(vehicle, VehicleModel):
-        return vehicle
-    if isinstance(vehicle, dict):
-        return VehicleModel.from_dict(vehicle, terrain=terrain)
-    raise ValueError(
-        f"vehicle must be a VehicleModel or a dict of its fields, got {type(vehicle).__name__}"
-    )
 
 
 def _nominal_step(t: np.ndarray) -> float:
@@ -735,7 +720,9 @@ def _queue_for_acceleration_variance(noise, dt: float, target: float, m: int) ->
     return best
 
 
-def acceleration_variance_target(vehicle, speed_mps: float, rel_bias: float = 0.01) -> float:
+def acceleration_variance_target(
+    vehicle, speed_mps: float, rel_bias: float = 0.01, terrain: str | None = None
+) -> float:
     """Acceleration-error variance whose power bias stays below ``rel_bias`` of cruise power.
 
     An acceleration error ``e`` (std ``sigma_a``) adds ``M e`` to the drive force,
@@ -749,19 +736,21 @@ def acceleration_variance_target(vehicle, speed_mps: float, rel_bias: float = 0.
 
     Parameters
     ----------
-    vehicle : VehicleModel or dict
+    vehicle : Vehicle or dict
         The vehicle.
     speed_mps : float
         Typical speed of the trip [m/s] (> 0).
     rel_bias : float
         Admitted bias as a fraction of the steady battery power [-] (> 0).
+    terrain : str, optional
+        Terrain label of ``Kt`` (may be omitted for a vehicle with one).
 
     Returns
     -------
     float
         Target variance of the acceleration estimate [(m/s^2)^2].
     """
-    model = as_vehicle_model(vehicle)
+    model = parse_vehicle(vehicle)
     v = float(speed_mps)
     if not np.isfinite(v) or v <= 0:
         raise ValueError(f"speed_mps must be positive [m/s], got {speed_mps!r}")
@@ -771,7 +760,7 @@ def acceleration_variance_target(vehicle, speed_mps: float, rel_bias: float = 0.
     M = model.rotating_mass_factor * model.mass_kg / model.drivetrain_efficiency
     A = model.Km * M * M
     B = max(0.0, 1.0 - model.regen_efficiency) * M * v / np.sqrt(2.0 * np.pi)
-    budget = eps * abs(float(battery_power(model, v)))
+    budget = eps * abs(float(battery_power(model, v, terrain=terrain)))
     if A > 0:
         sigma = (-B + np.sqrt(B * B + 4.0 * A * budget)) / (2.0 * A)
     elif B > 0:
@@ -854,11 +843,13 @@ def estimate_trip_energy(
     target_acceleration_variance: float | None = None,
     q_reference: str | None = None,
     speed_scale: float = 1.0,
+    terrain: str | None = None,
+    payload_kg: float = 0.0,
 ) -> TripEstimate:
     """Trip energy [Wh] and average power [W] from GNSS alone and a calibrated vehicle.
 
     ``E = sum_i P_battery(v_i, a_i, theta_i) dt_i / 3600`` (extended model, see
-    :mod:`energy_model.extended`; ``dt_i`` from :func:`sample_intervals`, so ``E`` is the
+    :mod:`energy_model.power`; ``dt_i`` from :func:`sample_intervals`, so ``E`` is the
     integral over ``[t_0, t_{n-1} + dt_nominal]``, ``duration_s`` that interval's length and
     ``average_power_w = E / duration_s``).
 
@@ -877,8 +868,8 @@ def estimate_trip_energy(
     trace : Trace
         The trip; only time, latitude, longitude and elevation are used, except for
         ``method="can_speed"``, which uses the ``speed_mps`` channel instead of positions.
-    vehicle : VehicleModel or dict
-        Calibrated vehicle (a dict in :meth:`VehicleModel.to_dict` or planner form).
+    vehicle : Vehicle or dict
+        Calibrated vehicle (:class:`energy_model.vehicle.Vehicle` or its JSON fields).
     method : str
         ``"proposed"`` (optimal weights, queue ``Q``), ``"two_point"`` (``Q = 1``, the thesis
         baseline, second difference for acceleration), ``"unbiased"`` (proposed plus the
@@ -901,6 +892,10 @@ def estimate_trip_energy(
         Factor mapping GNSS speeds onto the vehicle calibration's speed scale
         (:func:`rescale_kinematics`; the calibration's ``gnss_speed_scale``); 1 keeps them.
         Not applied to ``method="can_speed"`` [-].
+    terrain : str, optional
+        Terrain label selecting the vehicle's ``Kt``; may be omitted for a vehicle with one.
+    payload_kg : float
+        Payload carried [kg].
 
     Returns
     -------
@@ -909,7 +904,8 @@ def estimate_trip_energy(
     """
     if method not in METHODS:
         raise ValueError(f"method must be one of {', '.join(METHODS)}; got {method!r}")
-    model = as_vehicle_model(vehicle)
+    model = parse_vehicle(vehicle)
+    terrain = model.single_terrain(terrain)
     trace = _check_trace(trace)
     if q_reference is not None and method in ("two_point", "can_speed"):
         raise ValueError(
@@ -934,7 +930,9 @@ def estimate_trip_energy(
             span = float(trace.time_s[-1] - trace.time_s[0])
             dist = gnss_distance_m(trace)
             if span > 0 and dist > 0:
-                target_acceleration_variance = acceleration_variance_target(model, dist / span)
+                target_acceleration_variance = acceleration_variance_target(
+                    model, dist / span, terrain=terrain
+                )
         kin = gnss_kinematics(
             trace,
             Q=Q,
@@ -948,25 +946,36 @@ def estimate_trip_energy(
             q_reference=q_reference,
         )
         kin = rescale_kinematics(kin, speed_scale)
-    return energy_from_kinematics(kin, model, method)
+    return energy_from_kinematics(kin, model, method, terrain=terrain, payload_kg=payload_kg)
 
 
-def energy_from_kinematics(kin: GnssKinematics, vehicle, method: str = "proposed") -> TripEstimate:
+def energy_from_kinematics(
+    kin: GnssKinematics,
+    vehicle,
+    method: str = "proposed",
+    *,
+    terrain: str | None = None,
+    payload_kg: float = 0.0,
+) -> TripEstimate:
     """Trip energy from precomputed kinematics (the last step of :func:`estimate_trip_energy`).
 
     Parameters
     ----------
     kin : GnssKinematics
         From :func:`gnss_kinematics` or :func:`can_kinematics`.
-    vehicle : VehicleModel or dict
+    vehicle : Vehicle or dict
         Calibrated vehicle.
     method : str
         ``"unbiased"`` applies the noise correction; any other name (recorded in the result)
         evaluates the model as it is.
+    terrain : str, optional
+        Terrain label of ``Kt``; may be omitted for a vehicle with one.
+    payload_kg : float
+        Payload carried [kg].
     """
     if method not in METHODS:
         raise ValueError(f"method must be one of {', '.join(METHODS)}; got {method!r}")
-    model = as_vehicle_model(vehicle)
+    model = parse_vehicle(vehicle)
     if method == "unbiased" and np.isfinite(kin.sigma_v_mps):
         # Timing jitter makes the along-track error proportional to speed: the pooled
         # variance sigma^2 is spread as sigma^2 * v^2 / mean(v^2) (zero when standing).
@@ -979,10 +988,23 @@ def energy_from_kinematics(kin: GnssKinematics, vehicle, method: str = "proposed
         # about 1 m of white noise on a noise-free simulated trip), and the over-correction of
         # Km*F^2 then reaches kilowatts.
         power = unbiased_battery_power(
-            model, v, kin.sigma_v_mps * scale, kin.acceleration_mps2, kin.slope_rad
+            model,
+            v,
+            kin.sigma_v_mps * scale,
+            kin.acceleration_mps2,
+            kin.slope_rad,
+            payload_kg=payload_kg,
+            terrain=terrain,
         )
     else:
-        power = battery_power(model, kin.speed_mps, kin.acceleration_mps2, kin.slope_rad)
+        power = battery_power(
+            model,
+            kin.speed_mps,
+            kin.acceleration_mps2,
+            kin.slope_rad,
+            payload_kg=payload_kg,
+            terrain=terrain,
+        )
     power = np.asarray(power, dtype=float)
     steps = sample_intervals(kin.time_s)
     duration = float(steps.sum())

@@ -307,7 +307,7 @@ def validate_motives(
             {
                 "fold": k,
                 "test_trips": [ids[i] for i in test],
-                "vehicle": vehicle.to_dict(),
+                "vehicle": vehicle.model_dump(),
                 "wh_per_km": float(wh_per_m * 1000.0),
                 "speed_scale": scale_fold,
                 "gnss_proposed": _setting_dict(*s_prop),

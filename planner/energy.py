@@ -1,7 +1,8 @@
-"""Per-edge energy and time from the calibrated tractive model, and charging time.
+"""Per-edge energy and time from the calibrated vehicle, and charging time.
 
-Edge energy (the planner's semantics): with ``sin(theta) = dz / length_m`` from the node
-elevations, ``m = mass_kg + payload_kg``,
+Edge energy is the battery power of :func:`energy_model.power.battery_power` at zero
+acceleration, times the edge time: with ``sin(theta) = dz / length_m`` from the node
+elevations and ``m = mass_kg + payload_kg``,
 
     Kt_edge = Kt[terrain] * (m / mass_kg) * cos(theta) + m * g * sin(theta) / drivetrain_efficiency
     P = Km*(Kv*v^2 + Kt_edge)^2 + (Kv*v^2 + Kt_edge)*v                        (Eq. 3.2)
@@ -14,15 +15,14 @@ with ``v`` the edge's ``speed_mps`` or else the vehicle's ``cruise_speed_mps``.
 
 from __future__ import annotations
 
-import json
 import math
 
 import numpy as np
 
-from energy_model.tractive import GRAVITY_MPS2, tractive_power
+from energy_model.power import battery_power
+from energy_model.vehicle import Vehicle, VehicleError, parse_vehicle
 
 from .errors import NetworkFormatError, UnknownTerrain
-from .models import Vehicle
 
 __all__ = [
     "edge_energy_wh",
@@ -35,22 +35,17 @@ __all__ = [
 
 
 def as_vehicle(vehicle) -> Vehicle:
-    """A :class:`~planner.models.Vehicle` from a model or a dict (errors name the field)."""
-    if isinstance(vehicle, Vehicle):
-        return vehicle
-    from pydantic import ValidationError
+    """The :class:`~energy_model.vehicle.Vehicle` of a model or a dict.
 
+    Raises
+    ------
+    NetworkFormatError
+        A field is wrong; the message and ``field`` name it (``"vehicle.Kt.yard"``).
+    """
     try:
-        return Vehicle.model_validate(vehicle)
-    except ValidationError as err:
-        first = err.errors()[0]
-        loc = ".".join(str(p) for p in first.get("loc", ()))
-        field = "vehicle" + ("." + loc if loc else "")
-        raise NetworkFormatError(f"{field}: {first.get('msg', 'invalid')}", field=field) from None
-
-
-def _vehicle_key(vehicle: Vehicle) -> str:
-    return json.dumps(vehicle.model_dump(exclude={"name", "battery"}), sort_keys=True)
+        return parse_vehicle(vehicle)
+    except VehicleError as err:
+        raise NetworkFormatError(str(err), field=err.field) from None
 
 
 def edge_speed_mps(network, vehicle) -> np.ndarray:
@@ -119,11 +114,10 @@ def edge_energy_wh(network, vehicle, payload_kg: float = 0.0) -> np.ndarray:
         raise NetworkFormatError(
             f"payload_kg: must be non-negative and finite, got {payload_kg!r}", field="payload_kg"
         )
-    key = ("energy", _vehicle_key(vehicle), payload_kg)
+    key = ("energy", vehicle.physics_key(), payload_kg)
     cache = network.cache()
     if key in cache:
         return cache[key]
-    kt_by_code = np.empty(len(network.terrain_names))
     for code, name in enumerate(network.terrain_names):
         if name not in vehicle.Kt:
             i = int(np.flatnonzero(network.terrain_code == code)[0])
@@ -131,18 +125,11 @@ def edge_energy_wh(network, vehicle, payload_kg: float = 0.0) -> np.ndarray:
             raise UnknownTerrain(
                 name, field=f"edges[{i}].terrain", known=vehicle.Kt.keys(), edge=(s, t)
             )
-        kt_by_code[code] = vehicle.Kt[name]
     v = edge_speed_mps(network, vehicle)
-    sin = np.clip(network.dz_m / network.length_m, -1.0, 1.0)
-    cos = np.sqrt(1.0 - sin * sin)
-    m = vehicle.mass_kg + payload_kg
-    kt = (
-        kt_by_code[network.terrain_code] * (m / vehicle.mass_kg) * cos
-        + m * GRAVITY_MPS2 * sin / vehicle.drivetrain_efficiency
-    )
-    p = tractive_power(v, vehicle.Km, vehicle.Kv, kt)
-    p_batt = np.where(p < 0, vehicle.regen_efficiency * p, p) + vehicle.auxiliary_power_w
-    e = p_batt * (network.length_m / v) / 3600.0
+    slope_rad = np.arcsin(np.clip(network.dz_m / network.length_m, -1.0, 1.0))
+    terrain = np.asarray(network.terrain_names, dtype=object)[network.terrain_code]
+    p_batt = battery_power(vehicle, v, 0.0, slope_rad, payload_kg, terrain=terrain)
+    e = np.asarray(p_batt, dtype=float) * (network.length_m / v) / 3600.0
     e.setflags(write=False)
     cache[key] = e
     return e

@@ -1,6 +1,7 @@
 """Request and answer models of the planner (the same JSON as the HTTP API).
 
-Units are in the field names; ``soc`` is a fraction 0-1.
+Units are in the field names; ``soc`` is a fraction 0-1. The vehicle and its battery are
+defined once, in :mod:`energy_model.vehicle`, and used here as they are.
 """
 
 from __future__ import annotations
@@ -8,6 +9,20 @@ from __future__ import annotations
 from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from energy_model.vehicle import Battery, Vehicle
+
+__all__ = [
+    "NodeSpec",
+    "EdgeSpec",
+    "ChargerSpec",
+    "NetworkSpec",
+    "Battery",
+    "Vehicle",
+    "Query",
+    "ChargingStop",
+    "Answer",
+]
 
 
 class _Strict(BaseModel):
@@ -87,42 +102,6 @@ class NetworkSpec(BaseModel):
     nodes: list[NodeSpec] = Field(min_length=1)
     edges: list[EdgeSpec] = Field(default_factory=list)
     chargers: list[ChargerSpec] = Field(default_factory=list)
-
-
-class Battery(_Strict):
-    capacity_wh: float = Field(gt=0, allow_inf_nan=False, description="Usable capacity [Wh]")
-    soc_initial: float = Field(ge=0, le=1, description="State of charge at the origin [-]")
-    soc_min: float = Field(0.0, ge=0, le=1, description="Reserve never to go below [-]")
-    soc_max: float = Field(1.0, ge=0, le=1, description="Charging limit [-]")
-
-    @model_validator(mode="after")
-    def _order(self):
-        if self.soc_min > self.soc_max:
-            raise ValueError("soc_min must not exceed soc_max")
-        return self
-
-
-class Vehicle(_Strict):
-    """Calibrated tractive model (Eq. 3.2) plus mass, efficiencies and auxiliary load."""
-
-    name: str | None = None
-    Km: float = Field(ge=0, allow_inf_nan=False, description="Copper-loss coefficient [W/N^2]")
-    Kv: float = Field(ge=0, allow_inf_nan=False, description="Aerodynamic coefficient [N s^2/m^2]")
-    Kt: dict[str, float] = Field(
-        min_length=1, description="Flat-ground rolling force / efficiency per terrain [N]"
-    )
-    mass_kg: float = Field(gt=0, allow_inf_nan=False, description="Unladen mass [kg]")
-    drivetrain_efficiency: float = Field(gt=0, le=1, description="Drivetrain efficiency [-]")
-    regen_efficiency: float = Field(
-        0.0, ge=0, le=1, description="Share of negative power recovered [-]"
-    )
-    auxiliary_power_w: float = Field(
-        0.0, ge=0, allow_inf_nan=False, description="Auxiliary load [W]"
-    )
-    cruise_speed_mps: float | None = Field(
-        None, gt=0, allow_inf_nan=False, description="Speed on edges without speed_mps [m/s]"
-    )
-    battery: Battery | None = Field(None, description="Default battery, if the query gives none")
 
 
 class Query(_Strict):

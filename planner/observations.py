@@ -25,7 +25,7 @@ edges, continuity along the network, monotone progress along an edge, which also
 direction of travel), and the energy of each complete traversal is the integral of the battery
 power estimated from the positions by :func:`energy_model.trip_energy.gnss_kinematics` (optimal
 velocity weights, acceleration filter, grade) and the extended model
-(:func:`energy_model.extended.battery_power`) with the matched edge's terrain.
+(:func:`energy_model.power.battery_power`) with the matched edge's terrain.
 """
 
 from __future__ import annotations
@@ -388,9 +388,10 @@ def observations_from_trace(
         "n_samples"}`` per traversal, in driving order; feed them to
         :meth:`ObservationStore.record_many`.
     """
-    from energy_model.extended import VehicleModel, battery_power
+    from energy_model.power import battery_power
     from energy_model.trace import Trace
     from energy_model.trip_energy import gnss_kinematics
+    from energy_model.vehicle import UnknownTerrainError, VehicleError, parse_vehicle
 
     if not isinstance(trace, Trace):
         raise ValueError(f"trace must be an energy_model.trace.Trace, got {type(trace).__name__}")
@@ -402,12 +403,12 @@ def observations_from_trace(
     cov = _finite("min_coverage", min_coverage)
     if not 0 < cov <= 1:
         raise ValueError(f"min_coverage must lie in (0, 1], got {min_coverage!r}")
-    veh = vehicle.model_dump() if hasattr(vehicle, "model_dump") else dict(vehicle)
-    veh.pop("battery", None)
-    veh.pop("name", None)
-    kt_map = dict(veh.get("Kt") or {})
-    if veh.get("cruise_speed_mps") is None:
-        veh.pop("cruise_speed_mps", None)
+    try:
+        veh = parse_vehicle(vehicle)
+    except VehicleError as err:
+        from .errors import NetworkFormatError
+
+        raise NetworkFormatError(str(err), field=err.field) from None
 
     from .network import load_network
 
@@ -433,24 +434,21 @@ def observations_from_trace(
         edge_slope = np.arcsin(np.clip(dz / length, -1, 1))
         slope = np.where(edge >= 0, edge_slope[np.maximum(edge, 0)], 0.0)
     power = np.zeros(len(trace))
-    models = {}
-    for i in range(len(trace)):
-        k = int(edge[i])
-        if k < 0:
-            continue
-        name = str(terr[k])
-        if name not in kt_map:
+    matched = edge >= 0
+    if matched.any():
+        try:
+            power[matched] = battery_power(
+                veh,
+                kin.speed_mps[matched],
+                kin.acceleration_mps2[matched],
+                slope[matched],
+                payload,
+                terrain=terr[edge[matched]],
+            )
+        except UnknownTerrainError as err:
             from .errors import UnknownTerrain
 
-            raise UnknownTerrain(name, field="vehicle.Kt", known=kt_map)
-        if name not in models:
-            models[name] = VehicleModel.from_dict(veh, terrain=name)
-    for name, model in models.items():
-        sel = (edge >= 0) & (terr[np.maximum(edge, 0)] == name)
-        if sel.any():
-            power[sel] = battery_power(
-                model, kin.speed_mps[sel], kin.acceleration_mps2[sel], slope[sel], payload
-            )
+            raise UnknownTerrain(err.terrain, field="vehicle.Kt", known=veh.Kt) from None
 
     # runs of one edge
     runs = []

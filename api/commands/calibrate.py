@@ -52,7 +52,6 @@ def add_arguments(parser) -> None:
 
 def run(args) -> int:
     from energy_model.calibration import calibrate
-    from energy_model.extended import to_planner_vehicle
     from energy_model.readers import list_motives_trips, read_motives_trip
     from energy_model.validation import _lab_tests
 
@@ -78,13 +77,12 @@ def run(args) -> int:
         if not labs:
             raise ValueError(f"--motives: no dynamometer tests in {d / 'lab'}")
         units += labs
-    result = calibrate(units, mass_kg=args.mass_kg)
-    vehicle = to_planner_vehicle(result.vehicle, terrain=args.terrain)
+    result = calibrate(units, mass_kg=args.mass_kg, terrain=args.terrain)
+    vehicle = result.vehicle.model_dump(exclude_none=True)
     if args.out:
         Path(args.out).write_text(json.dumps(vehicle, indent=2) + "\n", encoding="utf-8")
     summary = result.to_dict()
     summary.pop("energy_rel_error")
-    summary["planner_vehicle"] = vehicle
     if args.json:
         print(json.dumps(summary))
         return 0

@@ -88,50 +88,23 @@ def add_arguments(parser) -> None:
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
 
-def _read_vehicle_file(path):
-    p = Path(path)
-    if not p.is_file():
-        raise ValueError(f"--vehicle: file not found: {path}")
-    try:
-        return json.loads(p.read_text(encoding="utf-8"))
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"{path}:{exc.lineno}: invalid JSON: {exc.msg}") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ValueError(f"{path}: cannot read vehicle file: {exc}") from None
-
-
-def calibration_speed_scale(path) -> float | None:
-    """The ``gnss_speed_scale`` of a full calibration result file (None if absent)."""
-    data = _read_vehicle_file(path)
-    value = data.get("gnss_speed_scale") if isinstance(data, dict) else None
-    if value is None:
-        return None
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ValueError(f"{path}: gnss_speed_scale must be a number, got {value!r}")
-    return float(value)
-
-
 def load_vehicle(path, terrain=None):
-    """Read a vehicle JSON file (calibration output or planner vehicle) as a VehicleModel."""
-    from energy_model.extended import VehicleModel
+    """Read ``--vehicle`` (a vehicle, or a full calibration result) and pick its terrain.
 
-    data = _read_vehicle_file(path)
-    if isinstance(data, dict) and isinstance(data.get("vehicle"), dict):
-        data = data["vehicle"]  # a full calibration result
-    if not isinstance(data, dict):
-        raise ValueError(f"{path}: the vehicle must be a JSON object")
-    kt = data.get("Kt")
-    if isinstance(kt, dict) and terrain is None:
-        if len(kt) != 1:
-            raise ValueError(
-                f"{path}: Kt has several terrains ({', '.join(sorted(kt))}); "
-                "name one with --terrain"
-            )
-        terrain = next(iter(kt))
+    Returns
+    -------
+    (Vehicle, str, float or None)
+        The vehicle, the terrain label of its ``Kt`` to use, and the calibration's
+        ``gnss_speed_scale`` (None for a bare vehicle).
+    """
+    from energy_model.vehicle import UnknownTerrainError, read_vehicle_file
+
+    vehicle, scale = read_vehicle_file(path)
     try:
-        return VehicleModel.from_dict(data, terrain=terrain or "road")
-    except ValueError as exc:
-        raise ValueError(f"{path}: {exc}") from None
+        terrain = vehicle.single_terrain(terrain)
+    except UnknownTerrainError as err:
+        raise ValueError(f"{path}: --terrain: {err.problem}") from None
+    return vehicle, terrain, scale
 
 
 def run(args) -> int:
@@ -157,7 +130,7 @@ def run(args) -> int:
     path = Path(args.trace)
     if not path.is_file():
         raise ValueError(f"TRACE: file not found: {args.trace}")
-    vehicle = load_vehicle(args.vehicle, args.terrain)
+    vehicle, terrain, calibration_scale = load_vehicle(args.vehicle, args.terrain)
     trace = read_trace(path, format=args.format)
     if auto_q == "speed" and "speed_mps" not in trace.channels:
         channels = ", ".join(sorted(trace.channels)) or "none"
@@ -179,7 +152,7 @@ def run(args) -> int:
         options["q_reference"] = "speed_mps"
     scale = getattr(args, "speed_scale", None)
     if scale is None and args.method != "can_speed":
-        scale = calibration_speed_scale(args.vehicle)
+        scale = calibration_scale
     if scale is not None:
         if not math.isfinite(scale) or not 0.5 < scale < 2.0:
             raise ValueError(f"--speed-scale must be a factor between 0.5 and 2, got {scale}")
@@ -187,7 +160,7 @@ def run(args) -> int:
             raise ValueError("--speed-scale maps GNSS speeds; --method can_speed has none")
         if args.method != "can_speed":
             options["speed_scale"] = scale
-    est = estimate_trip_energy(trace, vehicle, method=args.method, **options)
+    est = estimate_trip_energy(trace, vehicle, method=args.method, terrain=terrain, **options)
     noise = est.noise_sigma_m if math.isfinite(est.noise_sigma_m) else None
     out = {
         "trace": str(path),
