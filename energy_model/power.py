@@ -28,7 +28,7 @@ import numpy as np
 
 from .checks import finite_number
 from .tractive import GRAVITY_MPS2
-from .vehicle import Vehicle, parse_vehicle
+from .vehicle import UnknownTerrainError, Vehicle, parse_vehicle
 
 __all__ = [
     "terrain_force",
@@ -63,9 +63,15 @@ def terrain_force(vehicle: Vehicle, terrain=None):
     if terrain is None or isinstance(terrain, str):
         return vehicle.kt(terrain)
     labels = np.asarray(terrain)
-    names, inverse = np.unique(labels.reshape(-1), return_inverse=True)
-    forces = np.array([vehicle.kt(str(name)) for name in names], dtype=float)
-    return forces[inverse].reshape(labels.shape)
+    if labels.dtype.kind not in "US":
+        labels = labels.astype(str)
+    forces = np.full(labels.shape, np.nan)
+    for name, force in vehicle.Kt.items():
+        forces[labels == name] = force
+    missing = np.isnan(forces)
+    if missing.any():
+        raise UnknownTerrainError(str(labels[missing][0]), vehicle.Kt)
+    return forces
 
 
 def _kinematics(speed, acceleration, slope_rad):

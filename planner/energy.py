@@ -127,7 +127,7 @@ def edge_energy_wh(network, vehicle, payload_kg: float = 0.0) -> np.ndarray:
             )
     v = edge_speed_mps(network, vehicle)
     slope_rad = np.arcsin(np.clip(network.dz_m / network.length_m, -1.0, 1.0))
-    terrain = np.asarray(network.terrain_names, dtype=object)[network.terrain_code]
+    terrain = np.asarray(network.terrain_names, dtype=str)[network.terrain_code]
     p_batt = battery_power(vehicle, v, 0.0, slope_rad, payload_kg, terrain=terrain)
     e = np.asarray(p_batt, dtype=float) * (network.length_m / v) / 3600.0
     e.setflags(write=False)
