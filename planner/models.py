@@ -10,9 +10,10 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from energy_model.vehicle import Battery, Vehicle
+from energy_model.vehicle import MAX_TERRAIN_NAME, Battery, Vehicle
 
 __all__ = [
+    "MAX_ID_LENGTH",
     "NodeSpec",
     "EdgeSpec",
     "ChargerSpec",
@@ -25,14 +26,18 @@ __all__ = [
 ]
 
 
+MAX_ID_LENGTH = 200
+"""Longest node id [characters]."""
+
+
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
 
 class NodeSpec(_Strict):
     """A network node, geodetic (``lat_deg``/``lon_deg``) or local (``x_m``/``y_m``)."""
 
-    id: str = Field(min_length=1, description="Node id")
+    id: str = Field(min_length=1, max_length=MAX_ID_LENGTH, description="Node id")
     lat_deg: float | None = Field(None, ge=-90, le=90, description="Latitude [deg]")
     lon_deg: float | None = Field(None, ge=-180, le=180, description="Longitude [deg]")
     x_m: float | None = Field(None, allow_inf_nan=False, description="Local east [m]")
@@ -55,12 +60,14 @@ class NodeSpec(_Strict):
 class EdgeSpec(_Strict):
     """A directed edge."""
 
-    source: str = Field(min_length=1)
-    target: str = Field(min_length=1)
+    source: str = Field(min_length=1, max_length=MAX_ID_LENGTH)
+    target: str = Field(min_length=1, max_length=MAX_ID_LENGTH)
     length_m: float | None = Field(
         None, gt=0, allow_inf_nan=False, description="Length [m]; from geometry when absent"
     )
-    terrain: str = Field(min_length=1, description="Terrain label, a key of vehicle.Kt")
+    terrain: str = Field(
+        min_length=1, max_length=MAX_TERRAIN_NAME, description="Terrain label, a key of vehicle.Kt"
+    )
     speed_mps: float | None = Field(
         None, gt=0, allow_inf_nan=False, description="Speed [m/s]; vehicle cruise speed if absent"
     )
@@ -69,10 +76,12 @@ class EdgeSpec(_Strict):
 class ChargerSpec(_Strict):
     """A charger at a node: constant power, or a piecewise-linear curve of power against SoC."""
 
-    node: str = Field(min_length=1)
-    power_w: float = Field(gt=0, allow_inf_nan=False, description="Rated power [W]")
+    node: str = Field(min_length=1, max_length=MAX_ID_LENGTH)
+    power_w: float = Field(gt=0, le=1e8, description="Rated power [W]")
     curve: list[tuple[float, float]] | None = Field(
-        None, description="[[soc, power_w], ...]: soc increasing in 0-1, power non-increasing"
+        None,
+        max_length=1000,
+        description="[[soc, power_w], ...]: soc increasing in 0-1, power non-increasing",
     )
 
     @model_validator(mode="after")
@@ -87,8 +96,8 @@ class ChargerSpec(_Strict):
             raise ValueError("curve soc values must lie in [0, 1]")
         if any(b <= a for a, b in zip(socs, socs[1:], strict=False)):
             raise ValueError("curve soc values must be strictly increasing")
-        if any(p <= 0 for p in pows):
-            raise ValueError("curve power_w values must be positive")
+        if any(not 0 < p <= 1e8 for p in pows):
+            raise ValueError("curve power_w values must be positive and at most 1e8 W")
         if any(b > a for a, b in zip(pows, pows[1:], strict=False)):
             raise ValueError("curve power_w must be non-increasing in soc")
         return self
@@ -110,8 +119,8 @@ class Query(_Strict):
     network: NetworkSpec | None = None
     vehicle: Vehicle
     battery: Battery | None = None
-    origin: str = Field(min_length=1)
-    destination: str = Field(min_length=1)
+    origin: str = Field(min_length=1, max_length=MAX_ID_LENGTH)
+    destination: str = Field(min_length=1, max_length=MAX_ID_LENGTH)
     objective: Literal["time", "energy"] = "time"
     payload_kg: float = Field(0.0, ge=0, allow_inf_nan=False, description="Payload [kg]")
 
