@@ -2,24 +2,27 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
 from energy_model.consumption import accuracy_pct
-from energy_model.extended import VehicleModel, battery_power
 from energy_model.gnss import enu_to_geodetic
+from energy_model.power import battery_power
 from energy_model.trace import Trace
 from energy_model.trip_energy import (
     estimate_trip_energy,
     gnss_distance_m,
     gnss_kinematics,
 )
+from energy_model.vehicle import UnknownTerrainError, Vehicle, VehicleError
 
-CAR = VehicleModel(
+CAR = Vehicle(
     Km=5.4e-4,
     Kv=0.40,
-    Kt=210.0,
+    Kt={"road": 210.0},
     mass_kg=1919.0,
     drivetrain_efficiency=0.95,
     regen_efficiency=0.9,
@@ -169,8 +172,15 @@ def test_bad_inputs_are_named():
         estimate_trip_energy(trace, CAR, method="two_point", Q=3)
     with pytest.raises(ValueError, match="vehicle"):
         estimate_trip_energy(trace, "car")
-    with pytest.raises(ValueError, match="vehicle: missing"):
+    with pytest.raises(VehicleError, match="vehicle.Kv: Field required"):
         estimate_trip_energy(trace, {"Km": 1.0})
+    with pytest.raises(UnknownTerrainError, match="terrain 'gravel'"):
+        estimate_trip_energy(trace, CAR, terrain="gravel")
+    two = Vehicle(**{**CAR.model_dump(), "Kt": {"road": 210.0, "gravel": 480.0}})
+    with pytest.raises(UnknownTerrainError, match="several Kt terrains"):
+        estimate_trip_energy(trace, two)
+    with pytest.raises(ValueError, match="payload_kg"):
+        estimate_trip_energy(trace, CAR, payload_kg=-5.0)
     with pytest.raises(ValueError, match="at least 3"):
         estimate_trip_energy(Trace([0.0, 1.0], [0.0, 0.0], [0.0, 0.0]), CAR)
     with pytest.raises(ValueError, match="Trace"):
@@ -179,13 +189,29 @@ def test_bad_inputs_are_named():
         estimate_trip_energy(trace, CAR, gnss_lag_s=float("nan"))
 
 
-def test_planner_vehicle_dict_accepted():
-    from energy_model.extended import to_planner_vehicle
-
+def test_vehicle_json_fields_accepted():
     trace, _, _ = _trip(7, n=400)
     a = estimate_trip_energy(trace, CAR)
-    b = estimate_trip_energy(trace, to_planner_vehicle(CAR))
+    b = estimate_trip_energy(trace, json.loads(CAR.model_dump_json()))
     assert_allclose(a.energy_wh, b.energy_wh, rtol=1e-12)
+    # A vehicle with several terrains gives the same energy on the terrain named.
+    two = Vehicle(**{**CAR.model_dump(), "Kt": {"gravel": 480.0, "road": 210.0}})
+    c = estimate_trip_energy(trace, two, terrain="road")
+    assert_allclose(c.energy_wh, a.energy_wh, rtol=1e-12)
+
+
+def test_payload_and_terrain_reach_the_power():
+    """The per-sample power of an estimate is battery_power of its own kinematics, with the
+    payload and the terrain's Kt."""
+    trace, _, _ = _trip(7, n=400)
+    two = Vehicle(**{**CAR.model_dump(), "Kt": {"gravel": 480.0, "road": 210.0}})
+    est = estimate_trip_energy(trace, two, terrain="gravel", payload_kg=300.0)
+    p = battery_power(
+        two, est.speed_mps, est.acceleration_mps2, est.slope_rad, 300.0, terrain="gravel"
+    )
+    assert_allclose(est.power_w, p, rtol=1e-12)
+    light = estimate_trip_energy(trace, two, terrain="road")
+    assert est.energy_wh > light.energy_wh
 
 
 # ------------------------------------------------------------------------------ real data
@@ -276,10 +302,10 @@ def test_acceleration_queue_from_variance_target():
 
 # ------------------------------------------------------- estimator against the true motion
 
-HEAVY = VehicleModel(
+HEAVY = Vehicle(
     Km=5.0e-4,
     Kv=0.40,
-    Kt=300.0,
+    Kt={"road": 300.0},
     mass_kg=2000.0,
     drivetrain_efficiency=0.9,
     regen_efficiency=0.7,
@@ -357,7 +383,7 @@ def test_acceleration_variance_target_bounds_the_bias():
     e = np.sqrt(var) * rng.standard_normal(400_000)
     # acceleration offset a0 that makes the mean electrical power zero at speed v
     M = HEAVY.mass_kg / HEAVY.drivetrain_efficiency
-    f0 = HEAVY.Kv * v * v + HEAVY.Kt
+    f0 = HEAVY.Kv * v * v + HEAVY.kt()
     a0 = -f0 / M  # drive force zero: electrical power zero
     bias = np.mean(battery_power(HEAVY, v, a0 + e)) - battery_power(HEAVY, v, a0)
     budget = 0.01 * battery_power(HEAVY, v)
