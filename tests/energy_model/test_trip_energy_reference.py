@@ -13,18 +13,18 @@ import numpy as np
 import pytest
 from numpy.testing import assert_array_equal
 
-from energy_model.extended import VehicleModel
 from energy_model.gnss import enu_to_geodetic, geodetic_to_enu
 from energy_model.noise import auto_queue_size
 from energy_model.trace import Trace
 from energy_model.trip_energy import Q_RULES, estimate_trip_energy, gnss_kinematics
+from energy_model.vehicle import Vehicle
 
 ORIGIN = (43.87, 125.28, 0.0)
 QS = range(1, 21)
-CAR = VehicleModel(
+CAR = Vehicle(
     Km=5.4e-4,
     Kv=0.40,
-    Kt=210.0,
+    Kt={"road": 210.0},
     mass_kg=1919.0,
     drivetrain_efficiency=0.95,
     regen_efficiency=0.9,
