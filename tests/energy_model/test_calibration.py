@@ -7,20 +7,26 @@ import pytest
 from numpy.testing import assert_allclose
 
 from energy_model.calibration import calibrate
-from energy_model.extended import VehicleModel, battery_power
+from energy_model.power import battery_power
 from energy_model.readers import LabTest
 from energy_model.trace import Trace
+from energy_model.vehicle import Vehicle
 
-TRUE = VehicleModel(
+TRUE = Vehicle(
     Km=5.0e-4,
     Kv=0.38,
-    Kt=215.0,
+    Kt={"road": 215.0},
     mass_kg=1919.0,
     drivetrain_efficiency=0.93,
     regen_efficiency=0.85,
     auxiliary_power_w=450.0,
 )
 FITTED = ("Km", "Kv", "Kt", "drivetrain_efficiency", "regen_efficiency", "auxiliary_power_w")
+
+
+def _value(vehicle, name):
+    """A fitted parameter of a vehicle (``Kt`` of its one terrain)."""
+    return vehicle.kt() if name == "Kt" else getattr(vehicle, name)
 
 
 def _cycle(rng, n=900):
@@ -76,7 +82,7 @@ def test_recovers_simulated_parameters(kind):
     res = calibrate(units, mass_kg=TRUE.mass_kg)
     assert res.source == kind and res.ci_method == "cluster-robust"
     for name in FITTED:
-        truth = getattr(TRUE, name)
+        truth = _value(TRUE, name)
         est = res.parameters[name]
         lo, hi = res.ci95[name]
         assert lo < est < hi
@@ -86,7 +92,8 @@ def test_recovers_simulated_parameters(kind):
         # ... and the intervals are narrow enough to be useful.
         assert (hi - lo) < 0.5 * abs(truth), name
     assert_allclose(res.parameters["Kv"], TRUE.Kv, rtol=0.05)
-    assert_allclose(res.parameters["Kt"], TRUE.Kt, rtol=0.08)
+    assert_allclose(res.parameters["Kt"], TRUE.kt(), rtol=0.08)
+    assert res.vehicle.Kt == {"road": res.parameters["Kt"]}
     assert_allclose(res.parameters["drivetrain_efficiency"], TRUE.drivetrain_efficiency, rtol=0.03)
     assert_allclose(res.residual_rms_w, 400.0, rtol=0.05)
     assert "not identifiable" in res.identifiability["mass_kg"]
@@ -120,7 +127,19 @@ def test_fixed_parameters_and_errors():
         "regen_efficiency": TRUE.regen_efficiency})  # fmt: skip
     assert set(res.parameters) == {"Kv", "Kt", "auxiliary_power_w"}
     assert res.vehicle.Km == TRUE.Km
-    assert_allclose(res.parameters["Kt"], TRUE.Kt, rtol=0.05)
+    assert_allclose(res.parameters["Kt"], TRUE.kt(), rtol=0.05)
+    # The vehicle carries the fixed values, Kt under the calibration's terrain label, and
+    # the Vehicle's own defaults for what is neither fitted nor fixed.
+    assert res.vehicle.drivetrain_efficiency == TRUE.drivetrain_efficiency
+    assert res.vehicle.regen_efficiency == TRUE.regen_efficiency
+    assert res.vehicle.rotating_mass_factor == 1.0
+    assert res.vehicle.cruise_speed_mps == 10.0
+    gravel = calibrate(units, fit=("Kv", "Kt"), fixed={"Km": TRUE.Km}, terrain="gravel")
+    assert list(gravel.vehicle.Kt) == ["gravel"]
+    assert gravel.vehicle.regen_efficiency == Vehicle.model_fields["regen_efficiency"].default
+    assert gravel.vehicle.regen_efficiency == 0.0
+    assert gravel.vehicle.auxiliary_power_w == 0.0
+    assert gravel.vehicle.drivetrain_efficiency == 1.0
     with pytest.raises(ValueError, match="empty"):
         calibrate([])
     with pytest.raises(ValueError, match="fit must name"):
@@ -154,10 +173,10 @@ def test_lab_calibration_matches_dynamometer_road_load(motives_dir):
 
 # ------------------------------------------------ speed from positions: errors in variables
 
-GNSS_TRUE = VehicleModel(
+GNSS_TRUE = Vehicle(
     Km=5.0e-4,
     Kv=0.38,
-    Kt=436.0,
+    Kt={"road": 436.0},
     mass_kg=1919.0,
     drivetrain_efficiency=0.9,
     regen_efficiency=0.7,
@@ -199,7 +218,7 @@ def test_exact_speed_recovers_within_intervals(gnss_drives):
     res = calibrate(train, mass_kg=GNSS_TRUE.mass_kg, speed_source="can")
     for name in FITTED:
         lo, hi = res.ci95[name]
-        assert lo < getattr(GNSS_TRUE, name) < hi, (name, lo, hi)
+        assert lo < _value(GNSS_TRUE, name) < hi, (name, lo, hi)
     assert_allclose(res.residual_rms_w, 200.0, rtol=0.05)
 
 
@@ -222,7 +241,7 @@ def test_interval_coverage_by_monte_carlo():
         assert res.ci_method == "cluster-robust"
         for name in FITTED:
             lo, hi = res.ci95[name]
-            hits[name] += lo < getattr(GNSS_TRUE, name) < hi
+            hits[name] += lo < _value(GNSS_TRUE, name) < hi
     coverage = {k: h / reps for k, h in hits.items()}
     assert min(coverage.values()) >= 0.8, coverage
     assert np.mean(list(coverage.values())) >= 0.88, coverage
@@ -239,9 +258,9 @@ def test_speed_from_positions_is_a_valid_energy_model(gnss_drives):
     res = calibrate(train, mass_kg=GNSS_TRUE.mass_kg, speed_source="gnss")
     veh = res.vehicle
     assert 0 < veh.drivetrain_efficiency <= 1 and 0 <= veh.regen_efficiency <= 1
-    assert veh.auxiliary_power_w >= 0 and veh.Kt >= 0 and veh.Kv >= 0
+    assert veh.auxiliary_power_w >= 0 and veh.kt("road") >= 0 and veh.Kv >= 0
     # Drag and rolling terms carry the steady-speed energy: within 15 % of the truth.
-    assert_allclose(res.parameters["Kt"], GNSS_TRUE.Kt, rtol=0.15)
+    assert_allclose(res.parameters["Kt"], GNSS_TRUE.kt(), rtol=0.15)
     assert_allclose(res.parameters["Kv"], GNSS_TRUE.Kv, rtol=0.15)
     for tr in fresh:
         truth = float(tr.channels["power_w"].sum() / 3600.0)
@@ -260,7 +279,7 @@ def test_speed_from_positions_is_a_valid_energy_model(gnss_drives):
     )
     assert_allclose(old.parameters["drivetrain_efficiency"], 1.0, rtol=1e-9)
     assert "at its bound" in old.identifiability["drivetrain_efficiency"]
-    assert abs(old.parameters["Kt"] / GNSS_TRUE.Kt - 1) > 0.15
+    assert abs(old.parameters["Kt"] / GNSS_TRUE.kt() - 1) > 0.15
 
 
 def test_short_noisy_drives_stay_physical():
@@ -270,8 +289,11 @@ def test_short_noisy_drives_stay_physical():
     res = calibrate(units, mass_kg=GNSS_TRUE.mass_kg, speed_source="gnss")
     for name in ("drivetrain_efficiency", "regen_efficiency"):
         assert 0 < res.parameters[name] <= 1.0
-    VehicleModel(**res.vehicle.to_dict())  # a valid vehicle
+    assert isinstance(res.vehicle, Vehicle)
+    assert Vehicle.model_validate(res.vehicle.model_dump()) == res.vehicle  # a valid vehicle
     with pytest.raises(ValueError, match="regen_efficiency"):
-        VehicleModel(Km=0, Kv=0, Kt=0, mass_kg=1, regen_efficiency=1.2)
+        Vehicle(
+            Km=0, Kv=0, Kt={"road": 0}, mass_kg=1, drivetrain_efficiency=1.0, regen_efficiency=1.2
+        )
     with pytest.raises(ValueError, match="drivetrain_efficiency"):
-        VehicleModel(Km=0, Kv=0, Kt=0, mass_kg=1, drivetrain_efficiency=1.2)
+        Vehicle(Km=0, Kv=0, Kt={"road": 0}, mass_kg=1, drivetrain_efficiency=1.2)
