@@ -11,8 +11,8 @@ Run a what-if range study described by a scenario file (TOML): a vehicle, a batt
 network (a file or the benchmark grid generator), route queries and sweeps over payload,
 battery capacity, initial SoC, terrain coefficients, charger power and speed.
 
-  evplan scenario run scenarios/mine_haul.toml --out mine_results
-  evplan scenario check scenarios/farm.toml
+  evplan scenario run scenarios/examples/mine_haul.toml --out mine_results
+  evplan scenario check scenarios/examples/farm.toml
 
 `run` writes results.csv, results.json (one row per query and combination of swept values:
 feasibility, energy, drive/charge/total time, final SoC, charging stops) and PNG plots into

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Write the route networks of the bundled scenarios (mine and farm) as network JSON.
 
-    python scenarios/make_networks.py   # writes mine_network.json and farm_network.json
+    python scenarios/examples/make_networks.py   # writes mine_network.json and farm_network.json
 
 Both networks are hand-laid: nodes in local metres (``x_m``, ``y_m``) with elevations,
 directed edges listed in both directions (speeds may differ uphill and downhill), lengths

@@ -167,7 +167,7 @@ def test_route_bad_network_file(files, capsys):
 
 
 def test_scenario_cli_json_and_errors(tmp_path, capsys):
-    from tests.api.test_scenario import SCENARIO
+    from tests.scenarios.test_scenario import SCENARIO
 
     (tmp_path / "net.json").write_text(json.dumps(NETWORK))
     text = SCENARIO.replace('destination = "C"', 'destination = "C"').replace(
@@ -193,7 +193,7 @@ def test_scenario_cli_json_and_errors(tmp_path, capsys):
 def test_bundled_route_example(capsys):
     from planner import load_network, plan
 
-    scen = Path(__file__).resolve().parents[2] / "scenarios"
+    scen = Path(__file__).resolve().parents[2] / "scenarios" / "examples"
     assert main(["route", str(scen / "mine_route.json"), "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     q = json.loads((scen / "mine_route.json").read_text())

@@ -19,7 +19,7 @@ from api.scenario import (
 )
 
 ROOT = Path(__file__).resolve().parents[2]
-SCENARIOS = ROOT / "scenarios"
+SCENARIOS = ROOT / "scenarios" / "examples"
 
 # A small hill: A (0 m) - B (80 m) - C (160 m), 1 km links at 8 %, a charger at A.
 NETWORK = {
