@@ -34,9 +34,9 @@ def test_shape(result):
 
 def test_every_trip_scored_once_with_parameters_from_other_folds(result, motives_dir):
     from energy_model.calibration import calibrate
-    from energy_model.extended import VehicleModel
     from energy_model.readers import list_motives_trips, read_motives_trip
     from energy_model.trip_energy import estimate_trip_energy
+    from energy_model.vehicle import Vehicle, parse_vehicle
 
     scored = [t for f in result["fold_settings"] for t in f["test_trips"]]
     assert sorted(scored) == sorted(IDS)
@@ -45,9 +45,11 @@ def test_every_trip_scored_once_with_parameters_from_other_folds(result, motives
     train = [t for t in IDS if t not in fold["test_trips"]]
     # The fold's vehicle is exactly the calibration on the other fold's trips.
     veh = calibrate([read_motives_trip(files[t]) for t in train]).vehicle
-    stored = VehicleModel(**fold["vehicle"])
-    for name in ("Km", "Kv", "Kt", "drivetrain_efficiency", "auxiliary_power_w"):
+    stored = parse_vehicle(fold["vehicle"])
+    assert isinstance(veh, Vehicle) and stored.Kt.keys() == veh.Kt.keys() == {"road"}
+    for name in ("Km", "Kv", "drivetrain_efficiency", "auxiliary_power_w"):
         assert_allclose(getattr(stored, name), getattr(veh, name), rtol=1e-9)
+    assert_allclose(stored.kt("road"), veh.kt("road"), rtol=1e-9)
     rows = {r["trip"]: r for r in result["per_trip"]}
     for t in fold["test_trips"]:
         trace = read_motives_trip(files[t])
@@ -108,7 +110,6 @@ def test_speed_scale_recomputed_from_training_distances(result, motives_dir):
     and a prediction made with it equals the pipeline run on rescaled kinematics."""
     import dataclasses
 
-    from energy_model.extended import VehicleModel
     from energy_model.readers import list_motives_trips, read_motives_trip
     from energy_model.trip_energy import (
         energy_from_kinematics,
@@ -116,6 +117,7 @@ def test_speed_scale_recomputed_from_training_distances(result, motives_dir):
         sample_intervals,
     )
     from energy_model.validation import GNSS_LAG_S
+    from energy_model.vehicle import parse_vehicle
 
     files = list_motives_trips(motives_dir)
     rows = {r["trip"]: r for r in result["per_trip"]}
@@ -133,7 +135,7 @@ def test_speed_scale_recomputed_from_training_distances(result, motives_dir):
         qa = setting["acceleration_Q"]
         if not isinstance(qa, int):
             qa = tuple((float("inf") if u is None else u, k) for u, k in qa)
-        vehicle = VehicleModel(**fold["vehicle"])
+        vehicle = parse_vehicle(fold["vehicle"])
         for t in fold["test_trips"]:
             g = setting["glitch_threshold"]
             kin = gnss_kinematics(
