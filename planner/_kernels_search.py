@@ -1,9 +1,11 @@
-"""Compiled label search (numba): the same algorithm as ``planner.search._Search`` (see the
-docstring of planner.search), with labels as rows of one float array.
+"""Compiled label search (numba): the same algorithm as the Python reference engine of
+:mod:`planner.search` (``engine="python"``, :class:`planner.search.LabelSearch`; the algorithm
+is described in the module docstring of ``planner/search.py``), with labels as rows of one float
+array.
 
-Label columns: node, t, D, s, u, ud, ua, uy, r, parent, edge, depth, stop_head, next_at_node.
-Stops committed along a walk form a persistent linked list (rows of ``S``: parent, position,
-node, arrival, departure).
+The columns of the label table and of the stop table (committed stops, a persistent linked
+list) are named in :mod:`planner.label_table`, which :mod:`planner.search` reads the walk back
+with. This module imports nothing else of the planner.
 """
 
 from __future__ import annotations
@@ -13,8 +15,34 @@ import math
 import numpy as np
 from numba import njit
 
-NODE, T, D_, S_, U, UD, UA, UY, R, PARENT, EDGE, DEPTH, STOP, NEXT = range(14)
-NF = 14
+from .label_table import (
+    COMPLETION_ENERGY_TREE,
+    COMPLETION_LABEL,
+    COMPLETION_NONE,
+    COMPLETION_TIME_TREE,
+    LABEL_CHARGER,
+    LABEL_CHARGER_ARRIVAL,
+    LABEL_CHARGER_DEPARTURE,
+    LABEL_CHARGER_POS,
+    LABEL_COLUMNS,
+    LABEL_DEPTH,
+    LABEL_DRAWN,
+    LABEL_EDGE,
+    LABEL_NEXT_AT_NODE,
+    LABEL_NODE,
+    LABEL_PARENT,
+    LABEL_SLACK,
+    LABEL_SOC,
+    LABEL_STOP_HEAD,
+    LABEL_TIME,
+    STOP_ARRIVAL,
+    STOP_COLUMNS,
+    STOP_DEPARTURE,
+    STOP_NODE,
+    STOP_PARENT,
+    STOP_POS,
+)
+
 INF = np.inf
 
 
@@ -78,18 +106,18 @@ def _power(cid, s, ch_const, ch_pw, ch_ptr, ch_s, ch_p):
 
 @njit(cache=True)
 def _dominates(L, a, b, energy_obj, tolE, node_cid, ch_const, ch_pw, ch_ptr, ch_s, ch_p, ch_phi):
-    ta = L[a, T]
-    Da = L[a, D_]
-    sa = L[a, S_]
-    ua = int(L[a, U])
-    uya = L[a, UY]
-    ra = L[a, R]
-    tb = L[b, T]
-    Db = L[b, D_]
-    sb = L[b, S_]
-    ub = int(L[b, U])
-    uyb = L[b, UY]
-    rb = L[b, R]
+    ta = L[a, LABEL_TIME]
+    Da = L[a, LABEL_DRAWN]
+    sa = L[a, LABEL_SOC]
+    ua = int(L[a, LABEL_CHARGER])
+    uya = L[a, LABEL_CHARGER_DEPARTURE]
+    ra = L[a, LABEL_SLACK]
+    tb = L[b, LABEL_TIME]
+    Db = L[b, LABEL_DRAWN]
+    sb = L[b, LABEL_SOC]
+    ub = int(L[b, LABEL_CHARGER])
+    uyb = L[b, LABEL_CHARGER_DEPARTURE]
+    rb = L[b, LABEL_SLACK]
     tol = 1e-9
     if sa + ra < sb + rb - tol:
         return False
@@ -193,11 +221,11 @@ def label_search(
     max_labels,
 ):
     """Best-first label search; returns the label table, the stop table and the best
-    completion ``(label, delta, kind)`` with kind 0 none, 1 destination label, 2 time tree,
-    3 energy tree, and the counts of labels and expansions."""
-    L = np.empty((1024, NF))
+    completion ``(label, delta, kind)`` with ``kind`` one of the ``COMPLETION_*`` codes of
+    :mod:`planner.label_table`, and the counts of labels and expansions."""
+    L = np.empty((1024, LABEL_COLUMNS))
     flags = np.zeros(1024, dtype=np.uint8)  # bit0 alive, bit1 closed
-    S = np.empty((64, 5))
+    S = np.empty((64, STOP_COLUMNS))
     nS = 0
     head = np.full(n, -1, dtype=np.int64)
     hk1 = np.empty(1024)
@@ -209,31 +237,31 @@ def label_search(
     best2 = INF
     best_lab = -1
     best_delta = 0.0
-    best_kind = 0
-    tmp = np.empty((curve_splits + 64, NF))
+    best_kind = COMPLETION_NONE
+    tmp = np.empty((curve_splits + 64, LABEL_COLUMNS))
     n_pop = 0
     overflow = False
 
     # the origin label, then the loop; arrivals are processed inline
-    pend = np.empty((1, NF))
-    pend[0, NODE] = o
-    pend[0, T] = 0.0
-    pend[0, D_] = 0.0
-    pend[0, S_] = s0
-    pend[0, U] = -1
-    pend[0, UD] = -1
-    pend[0, UA] = 0.0
-    pend[0, UY] = 0.0
-    pend[0, R] = 0.0
-    pend[0, PARENT] = -1
-    pend[0, EDGE] = -1
-    pend[0, DEPTH] = 0
-    pend[0, STOP] = -1
+    pend = np.empty((1, LABEL_COLUMNS))
+    pend[0, LABEL_NODE] = o
+    pend[0, LABEL_TIME] = 0.0
+    pend[0, LABEL_DRAWN] = 0.0
+    pend[0, LABEL_SOC] = s0
+    pend[0, LABEL_CHARGER] = -1
+    pend[0, LABEL_CHARGER_POS] = -1
+    pend[0, LABEL_CHARGER_ARRIVAL] = 0.0
+    pend[0, LABEL_CHARGER_DEPARTURE] = 0.0
+    pend[0, LABEL_SLACK] = 0.0
+    pend[0, LABEL_PARENT] = -1
+    pend[0, LABEL_EDGE] = -1
+    pend[0, LABEL_DEPTH] = 0
+    pend[0, LABEL_STOP_HEAD] = -1
     first = True
     cur = -1
     j_edge = 0
     j_end = 0
-    rec = np.empty(NF)
+    rec = np.empty(LABEL_COLUMNS)
     while True:
         if first:
             rec[:] = pend[0]
@@ -248,18 +276,18 @@ def label_search(
                     w = edge_target[k]
                     if hT[w] == INF:
                         continue
-                    s = L[cur, S_]
-                    r = L[cur, R]
-                    u = int(L[cur, U])
-                    uy = L[cur, UY]
+                    s = L[cur, LABEL_SOC]
+                    r = L[cur, LABEL_SLACK]
+                    u = int(L[cur, LABEL_CHARGER])
+                    uy = L[cur, LABEL_CHARGER_DEPARTURE]
                     s1 = s - e[k]
                     if s1 > cap:
                         s1 = cap
                         r1 = 0.0
                     else:
                         r1 = r if r < cap - s1 else cap - s1
-                    D1 = L[cur, D_] + (s - s1)
-                    t1 = L[cur, T] + tau[k]
+                    D1 = L[cur, LABEL_DRAWN] + (s - s1)
+                    t1 = L[cur, LABEL_TIME] + tau[k]
                     uy1 = uy
                     if s1 < smin:
                         need = smin - s1 + eps
@@ -272,15 +300,15 @@ def label_search(
                         s1 += need
                         r1 -= need
                     rec[:] = L[cur]
-                    rec[NODE] = w
-                    rec[T] = t1
-                    rec[D_] = D1
-                    rec[S_] = s1
-                    rec[UY] = uy1
-                    rec[R] = r1
-                    rec[PARENT] = cur
-                    rec[EDGE] = k
-                    rec[DEPTH] = L[cur, DEPTH] + 1
+                    rec[LABEL_NODE] = w
+                    rec[LABEL_TIME] = t1
+                    rec[LABEL_DRAWN] = D1
+                    rec[LABEL_SOC] = s1
+                    rec[LABEL_CHARGER_DEPARTURE] = uy1
+                    rec[LABEL_SLACK] = r1
+                    rec[LABEL_PARENT] = cur
+                    rec[LABEL_EDGE] = k
+                    rec[LABEL_DEPTH] = L[cur, LABEL_DEPTH] + 1
                     got = True
                 else:
                     # pop
@@ -325,7 +353,7 @@ def label_search(
                         flags[lab] |= 2
                         n_pop += 1
                         cur = lab
-                        v = int(L[lab, NODE])
+                        v = int(L[lab, LABEL_NODE])
                         j_edge = out_indptr[v]
                         j_end = out_indptr[v + 1]
                         break
@@ -341,50 +369,50 @@ def label_search(
                             overflow,
                         )
         # ---- arrival of rec at its node w
-        w = int(rec[NODE])
+        w = int(rec[LABEL_NODE])
         nopt = 0
         cid_w = node_cid[w]
         if w != d and cid_w >= 0:
             # charger options
-            u = int(rec[U])
-            t = rec[T]
-            s = rec[S_]
-            depth = rec[DEPTH]
+            u = int(rec[LABEL_CHARGER])
+            t = rec[LABEL_TIME]
+            s = rec[LABEL_SOC]
+            depth = rec[LABEL_DEPTH]
             if u < 0:
                 tmp[0] = rec
-                tmp[0, U] = w
-                tmp[0, UD] = depth
-                tmp[0, UA] = s
-                tmp[0, UY] = s
-                tmp[0, R] = max(0.0, cap - s)
+                tmp[0, LABEL_CHARGER] = w
+                tmp[0, LABEL_CHARGER_POS] = depth
+                tmp[0, LABEL_CHARGER_ARRIVAL] = s
+                tmp[0, LABEL_CHARGER_DEPARTURE] = s
+                tmp[0, LABEL_SLACK] = max(0.0, cap - s)
                 nopt = 1
             else:
                 cu = node_cid[u]
                 both_const = ch_const[cu] and ch_const[cid_w]
-                ua = rec[UA]
-                uy = rec[UY]
-                r = rec[R]
-                stop_head = int(rec[STOP])
+                ua = rec[LABEL_CHARGER_ARRIVAL]
+                uy = rec[LABEL_CHARGER_DEPARTURE]
+                r = rec[LABEL_SLACK]
+                stop_head = int(rec[LABEL_STOP_HEAD])
                 if both_const and ch_pw[cu] <= ch_pw[cid_w]:
                     # commit u as it is, defer to w
                     sh = stop_head
                     if uy > ua + 1e-12:
                         if nS >= S.shape[0]:
                             S = _grow2(S, nS)
-                        S[nS, 0] = stop_head
-                        S[nS, 1] = rec[UD]
-                        S[nS, 2] = u
-                        S[nS, 3] = ua
-                        S[nS, 4] = uy
+                        S[nS, STOP_PARENT] = stop_head
+                        S[nS, STOP_POS] = rec[LABEL_CHARGER_POS]
+                        S[nS, STOP_NODE] = u
+                        S[nS, STOP_ARRIVAL] = ua
+                        S[nS, STOP_DEPARTURE] = uy
                         sh = nS
                         nS += 1
                     tmp[0] = rec
-                    tmp[0, U] = w
-                    tmp[0, UD] = depth
-                    tmp[0, UA] = s
-                    tmp[0, UY] = s
-                    tmp[0, R] = max(0.0, cap - s)
-                    tmp[0, STOP] = sh
+                    tmp[0, LABEL_CHARGER] = w
+                    tmp[0, LABEL_CHARGER_POS] = depth
+                    tmp[0, LABEL_CHARGER_ARRIVAL] = s
+                    tmp[0, LABEL_CHARGER_DEPARTURE] = s
+                    tmp[0, LABEL_SLACK] = max(0.0, cap - s)
+                    tmp[0, LABEL_STOP_HEAD] = sh
                     nopt = 1
                 else:
                     tmp[0] = rec  # keep deferring to u
@@ -414,25 +442,25 @@ def label_search(
                         if y > ua + 1e-12:
                             if nS >= S.shape[0]:
                                 S = _grow2(S, nS)
-                            S[nS, 0] = stop_head
-                            S[nS, 1] = rec[UD]
-                            S[nS, 2] = u
-                            S[nS, 3] = ua
-                            S[nS, 4] = y
+                            S[nS, STOP_PARENT] = stop_head
+                            S[nS, STOP_POS] = rec[LABEL_CHARGER_POS]
+                            S[nS, STOP_NODE] = u
+                            S[nS, STOP_ARRIVAL] = ua
+                            S[nS, STOP_DEPARTURE] = y
                             sh = nS
                             nS += 1
                         s2 = s + x
                         tmp[nopt] = rec
-                        tmp[nopt, T] = t + _ctime(
+                        tmp[nopt, LABEL_TIME] = t + _ctime(
                             cu, uy, y, ch_const, ch_pw, ch_ptr, ch_s, ch_p, ch_phi
                         )
-                        tmp[nopt, S_] = s2
-                        tmp[nopt, U] = w
-                        tmp[nopt, UD] = depth
-                        tmp[nopt, UA] = s2
-                        tmp[nopt, UY] = s2
-                        tmp[nopt, R] = max(0.0, cap - s2)
-                        tmp[nopt, STOP] = sh
+                        tmp[nopt, LABEL_SOC] = s2
+                        tmp[nopt, LABEL_CHARGER] = w
+                        tmp[nopt, LABEL_CHARGER_POS] = depth
+                        tmp[nopt, LABEL_CHARGER_ARRIVAL] = s2
+                        tmp[nopt, LABEL_CHARGER_DEPARTURE] = s2
+                        tmp[nopt, LABEL_SLACK] = max(0.0, cap - s2)
+                        tmp[nopt, LABEL_STOP_HEAD] = sh
                         nopt += 1
         else:
             tmp[0] = rec
@@ -453,13 +481,13 @@ def label_search(
             prev = -1
             j = head[w]
             while j >= 0:
-                nxt = int(L[j, NEXT])
+                nxt = int(L[j, LABEL_NEXT_AT_NODE])
                 if (flags[j] & 1) == 0:
                     # unlink dead
                     if prev < 0:
                         head[w] = nxt
                     else:
-                        L[prev, NEXT] = nxt
+                        L[prev, LABEL_NEXT_AT_NODE] = nxt
                     j = nxt
                     continue
                 if _dominates(
@@ -496,7 +524,7 @@ def label_search(
                     if prev < 0:
                         head[w] = nxt
                     else:
-                        L[prev, NEXT] = nxt
+                        L[prev, LABEL_NEXT_AT_NODE] = nxt
                     j = nxt
                     continue
                 prev = j
@@ -504,14 +532,14 @@ def label_search(
             if dominated:
                 flags[lab] = 0
                 continue
-            L[lab, NEXT] = head[w]
+            L[lab, LABEL_NEXT_AT_NODE] = head[w]
             head[w] = lab
-            t = L[lab, T]
-            Dl = L[lab, D_]
-            s = L[lab, S_]
-            u = int(L[lab, U])
-            uy = L[lab, UY]
-            r = L[lab, R]
+            t = L[lab, LABEL_TIME]
+            Dl = L[lab, LABEL_DRAWN]
+            s = L[lab, LABEL_SOC]
+            u = int(L[lab, LABEL_CHARGER])
+            uy = L[lab, LABEL_CHARGER_DEPARTURE]
+            r = L[lab, LABEL_SLACK]
             # ---- destination
             if w == d:
                 c1 = Dl if energy_obj else t
@@ -523,7 +551,7 @@ def label_search(
                     best2 = c2
                     best_lab = lab
                     best_delta = 0.0
-                    best_kind = 1
+                    best_kind = COMPLETION_LABEL
                 if not neg:
                     flags[lab] |= 2
                     continue
@@ -540,7 +568,7 @@ def label_search(
                                 best2 = 0.0
                                 best_lab = lab
                                 best_delta = 0.0
-                                best_kind = 2
+                                best_kind = COMPLETION_TIME_TREE
                             done_now = True
                         elif u >= 0 and s + r >= Rq + eps:
                             x = Rq - s + eps
@@ -564,7 +592,7 @@ def label_search(
                                 best2 = 0.0
                                 best_lab = lab
                                 best_delta = x
-                                best_kind = 2
+                                best_kind = COMPLETION_TIME_TREE
                 elif not neg:
                     Rq = reqE[w]
                     top = topE[w]
@@ -577,7 +605,7 @@ def label_search(
                                 best2 = c2
                                 best_lab = lab
                                 best_delta = 0.0
-                                best_kind = 3
+                                best_kind = COMPLETION_ENERGY_TREE
                             done_now = True
                         elif u >= 0 and s < Rq and s + r >= Rq + eps and Rq + eps <= top:
                             x = Rq - s + eps
@@ -602,7 +630,7 @@ def label_search(
                                 best2 = c2
                                 best_lab = lab
                                 best_delta = x
-                                best_kind = 3
+                                best_kind = COMPLETION_ENERGY_TREE
                 if done_now:
                     flags[lab] |= 2
                     continue
@@ -622,7 +650,7 @@ def label_search(
                 k2 = 0.0
             if k1 == INF or k2 == INF:
                 continue
-            if best_kind != 0:
+            if best_kind != COMPLETION_NONE:
                 if energy_obj:
                     if not (k1 < best1 - tolE or (k1 <= best1 + tolE and k2 < best2)):
                         continue
@@ -648,37 +676,60 @@ def label_search(
 
 
 def warm_up() -> None:
-    """Compile (or load from numba's cache) the label search on a two-node network."""
-    from .models import Battery
-    from .network import load_network
-    from .search import plan
+    """Compile (or load from numba's cache) :func:`label_search` on a two-node network.
 
-    net = load_network(
-        {
-            "nodes": [{"id": "a", "x_m": 0.0, "y_m": 0.0}, {"id": "b", "x_m": 1000.0, "y_m": 0.0}],
-            "edges": [
-                {"source": "a", "target": "b", "terrain": "t", "speed_mps": 10.0},
-                {"source": "b", "target": "a", "terrain": "t", "speed_mps": 10.0},
-            ],
-            "chargers": [{"node": "a", "power_w": 1000.0}],
-        }
-    )
-    vehicle = {
-        "Km": 0.0,
-        "Kv": 0.0,
-        "Kt": {"t": 300.0},
-        "mass_kg": 1000.0,
-        "drivetrain_efficiency": 0.9,
-    }
-    battery = Battery(capacity_wh=200.0, soc_initial=0.1, soc_min=0.0, soc_max=1.0)
-    for objective in ("time", "energy"):
-        plan(
-            {
-                "vehicle": vehicle,
-                "battery": battery.model_dump(),
-                "origin": "a",
-                "destination": "b",
-                "objective": objective,
-            },
-            network=net,
+    The arguments have the types :meth:`planner.search.LabelSearch.run_compiled` passes
+    (per-edge energies and times read-only, every other array writable), so a later search
+    compiles nothing; ``tests/planner/test_search.py`` checks that.
+    """
+    n = 2
+    out_indptr = np.array([0, 1, 2], dtype=np.int64)
+    out_edges = np.array([0, 1], dtype=np.int64)
+    edge_target = np.array([1, 0], dtype=np.int64)
+    energy_wh = np.array([30.0, -5.0])
+    time_s = np.array([100.0, 100.0])
+    energy_wh.setflags(write=False)
+    time_s.setflags(write=False)
+    to_go = np.array([100.0, 0.0])
+    energy_to_go = np.array([30.0, 0.0])
+    node_cid = np.array([0, -1], dtype=np.int64)
+    ch_const = np.array([True])
+    ch_pw = np.array([1000.0])
+    ch_ptr = np.array([0, 0], dtype=np.int64)
+    no_curve = np.zeros(0)
+    for energy_obj in (False, True):
+        label_search(
+            n,
+            out_indptr,
+            out_edges,
+            edge_target,
+            energy_wh,
+            time_s,
+            to_go,
+            energy_to_go,
+            to_go.copy(),
+            np.array([np.inf, 0.0]),
+            np.array([np.inf, 0.0]),
+            np.array([np.inf, 200.0]),
+            np.array([30.0, 0.0]),
+            to_go.copy(),
+            False,
+            0,
+            1,
+            20.0,
+            0.0,
+            200.0,
+            2e-7,
+            2e-7,
+            3.6,
+            energy_obj,
+            node_cid,
+            ch_const,
+            ch_pw,
+            ch_ptr,
+            no_curve,
+            no_curve,
+            no_curve,
+            16,
+            1000,
         )

@@ -37,8 +37,9 @@ whose SoC already suffices for the best no-charge completion is completed at onc
 search, the fastest path (reverse A*) or the least-energy path is returned at once when the
 battery carries it without charging: it then meets the lower bound, so it is optimal.
 
-The compiled search (``planner._kernels_search``, numba) and the Python reference
-(``engine="python"``) implement the same algorithm and are tested equal.
+The compiled search (``planner/_kernels_search.py``, numba) and the Python reference
+(``engine="python"``) implement the same algorithm and are tested equal; the layout of the
+compiled label table is named in ``planner/label_table.py``.
 
 Exactness
 ---------
@@ -62,8 +63,29 @@ import numpy as np
 from pydantic import ValidationError
 
 from . import _kernels as K
+from ._kernels_search import label_search
 from .energy import ChargeCurve, edge_energy_wh, edge_time_s
 from .errors import NetworkFormatError, PlannerError
+from .label_table import (
+    COMPLETION_ENERGY_TREE,
+    COMPLETION_LABEL,
+    COMPLETION_NONE,
+    COMPLETION_TIME_TREE,
+    LABEL_CHARGER,
+    LABEL_CHARGER_ARRIVAL,
+    LABEL_CHARGER_DEPARTURE,
+    LABEL_CHARGER_POS,
+    LABEL_DRAWN,
+    LABEL_EDGE,
+    LABEL_NODE,
+    LABEL_PARENT,
+    LABEL_SOC,
+    LABEL_STOP_HEAD,
+    LABEL_TIME,
+    STOP_DEPARTURE,
+    STOP_PARENT,
+    STOP_POS,
+)
 from .models import Answer, Battery, ChargingStop, Query
 from .network import Network, load_network
 
@@ -262,7 +284,7 @@ def simulate_walk(net: Network, energy_wh, time_s, chargers, battery: Battery, e
     }
 
 
-class _Search:
+class LabelSearch:
     """One query's label search (see the module docstring)."""
 
     def __init__(self, net, e, tau, chargers, battery, o, d, objective, engine="compiled"):
@@ -420,8 +442,6 @@ class _Search:
         return self.run_python()
 
     def run_compiled(self):
-        from ._kernels_search import label_search
-
         net = self.net
         n = net.n_nodes
         empty = np.zeros(n)
@@ -470,10 +490,15 @@ class _Search:
         self.n_labels, self.n_pop = int(nL), int(npop)
         if overflow:
             raise PlannerError(f"search stopped at its limit of {MAX_LABELS} labels")
-        if kind == 0:
+        if kind == COMPLETION_NONE:
             return None
         self.cL, self.cS = L, S
-        return (int(lab), float(delta), {1: None, 2: "time", 3: "energy"}[int(kind)], "compiled")
+        completion = {
+            COMPLETION_LABEL: None,
+            COMPLETION_TIME_TREE: "time",
+            COMPLETION_ENERGY_TREE: "energy",
+        }[int(kind)]
+        return (int(lab), float(delta), completion, "compiled")
 
     def run_python(self):
         net, e, tau, ch = self.net, self.e, self.tau, self.ch
@@ -720,27 +745,37 @@ class _Search:
             rec = L[lab]
             edges = []
             j = lab
-            while j >= 0 and L[j, 10] >= 0:
-                edges.append(int(L[j, 10]))
-                j = int(L[j, 9])
+            while j >= 0 and L[j, LABEL_EDGE] >= 0:
+                edges.append(int(L[j, LABEL_EDGE]))
+                j = int(L[j, LABEL_PARENT])
             edges.reverse()
             stops = {}
-            h = int(rec[12])
+            h = int(rec[LABEL_STOP_HEAD])
             while h >= 0:
-                stops.setdefault(int(S[h, 1]), float(S[h, 4]))
-                h = int(S[h, 0])
-            rec = [int(rec[0]), rec[1], rec[2], rec[3], int(rec[4]), int(rec[5]), rec[6], rec[7]]
+                stops.setdefault(int(S[h, STOP_POS]), float(S[h, STOP_DEPARTURE]))
+                h = int(S[h, STOP_PARENT])
+            rec = [
+                int(rec[LABEL_NODE]),
+                rec[LABEL_TIME],
+                rec[LABEL_DRAWN],
+                rec[LABEL_SOC],
+                int(rec[LABEL_CHARGER]),
+                int(rec[LABEL_CHARGER_POS]),
+                rec[LABEL_CHARGER_ARRIVAL],
+                rec[LABEL_CHARGER_DEPARTURE],
+            ]
         else:
             L = self.L
             rec = L[lab]
             edges = []
             j = lab
-            while j >= 0 and L[j][10] >= 0:
-                edges.append(L[j][10])
-                j = L[j][9]
+            while j >= 0 and L[j][LABEL_EDGE] >= 0:
+                edges.append(L[j][LABEL_EDGE])
+                j = L[j][LABEL_PARENT]
             edges.reverse()
-            stops = {pos: y for (pos, _node, _a, y) in rec[12]}
-        u, ud, ua, uy = rec[4], rec[5], rec[6], rec[7]
+            stops = {pos: y for (pos, _node, _a, y) in rec[LABEL_STOP_HEAD]}
+        u, ud = rec[LABEL_CHARGER], rec[LABEL_CHARGER_POS]
+        ua, uy = rec[LABEL_CHARGER_ARRIVAL], rec[LABEL_CHARGER_DEPARTURE]
         if u >= 0 and uy + delta > ua + 1e-12:
             stops[ud] = uy + delta
         if completion is not None:
@@ -917,7 +952,7 @@ def plan(query, network=None, *, observations=None, engine: str = "compiled") ->
             sim = simulate_walk(net, e, tau, chargers, battery, edges, {})
             if sim["feasible"]:
                 return _answer_from_sim(net, sim, battery, sim["nodes"], "time-optimal (exact)")
-    S = _Search(net, e, tau, chargers, battery, o, d, q.objective, engine)
+    S = LabelSearch(net, e, tau, chargers, battery, o, d, q.objective, engine)
     found = None
     if q.objective == "energy":
         S.prepare_energy(stop_at=o)

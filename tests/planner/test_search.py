@@ -655,3 +655,78 @@ def test_search_with_revisited_curved_chargers_terminates(engine):
     ans = plan(PING_PONG, engine=engine)
     assert not ans.feasible and ans.unreachable is False
     assert ans.extra_start_energy_wh > 0
+
+
+# ----------------------------------------------------------------------------- package hygiene
+class ScaleEnergies:
+    """Observations that scale every edge energy (the arrays ``plan`` then builds itself)."""
+
+    def apply(self, network, energy_wh, payload_kg):
+        return np.asarray(energy_wh) * 1.05
+
+
+def test_warm_up_compiles_the_signature_the_search_uses():
+    from planner import _kernels_search
+
+    _kernels_search.warm_up()
+    compiled = set(_kernels_search.label_search.signatures)
+    assert compiled
+    net = line_net([0, 0, 0], chargers=[{"node": "v1", "power_w": 10000.0}])
+    e = edge_energy_wh(net, VEHICLE)
+    bat = {"capacity_wh": float(e[0] + e[1]), "soc_initial": 0.9, "soc_min": 0.1, "soc_max": 0.95}
+    for objective in ("time", "energy"):
+        for observations in (None, ScaleEnergies()):
+            ans = plan(query("v0", "v2", bat, objective), network=net, observations=observations)
+            assert ans.charging_stops  # found by the label search, not by a no-charge fast path
+    assert set(_kernels_search.label_search.signatures) == compiled
+
+
+def _planner_imports():
+    """Per planner module, the planner modules it imports (function-level imports included),
+    and the private names it imports from other planner modules."""
+    import ast
+    from pathlib import Path
+
+    import planner
+
+    package = Path(planner.__file__).parent
+    modules = {p.stem for p in package.glob("*.py")}
+    graph, private = {}, []
+    for path in sorted(package.glob("*.py")):
+        name = "planner" if path.stem == "__init__" else f"planner.{path.stem}"
+        graph[name] = set()
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom):
+                if node.level:  # every planner module sits directly in the package
+                    base = "planner" + (f".{node.module}" if node.module else "")
+                else:
+                    base = node.module or ""
+                if not base.startswith("planner"):
+                    continue
+                for alias in node.names:
+                    if base == "planner" and alias.name in modules:
+                        graph[name].add(f"planner.{alias.name}")  # from . import module
+                        continue
+                    graph[name].add(base)
+                    if alias.name.startswith("_"):
+                        private.append((path.name, alias.name))
+            elif isinstance(node, ast.Import):
+                graph[name] |= {a.name for a in node.names if a.name.startswith("planner")}
+    return graph, private
+
+
+def test_planner_imports_are_acyclic():
+    graph, _ = _planner_imports()
+    state = {}  # 1 on the DFS stack, 2 done
+
+    def visit(module, stack):
+        state[module] = 1
+        for dep in sorted(graph.get(module, ())):
+            assert state.get(dep) != 1, "import cycle: " + " -> ".join([*stack, module, dep])
+            if dep not in state:
+                visit(dep, [*stack, module])
+        state[module] = 2
+
+    for module in sorted(graph):
+        if module not in state:
+            visit(module, [])
