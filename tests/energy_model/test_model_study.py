@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from energy_model.extended import VehicleModel, battery_power
 from energy_model.model_study import VARIANTS, run_model_study, variant_power
+from energy_model.power import battery_power
+from energy_model.vehicle import Vehicle
 
 IDS = (
     "001", "002", "005", "010", "016", "020", "026", "030", "040", "045", "050", "055",
@@ -26,8 +27,8 @@ def _motion(n=200, seed=0):
 
 def test_baseline_equals_extended_model():
     v, a, th = _motion()
-    model = VehicleModel(
-        Km=BASE[0], Kv=BASE[1], Kt=BASE[2], mass_kg=1919.0, drivetrain_efficiency=BASE[3],
+    model = Vehicle(
+        Km=BASE[0], Kv=BASE[1], Kt={"road": BASE[2]}, mass_kg=1919.0, drivetrain_efficiency=BASE[3],
         regen_efficiency=BASE[4], auxiliary_power_w=BASE[5],
     )  # fmt: skip
     assert_allclose(variant_power("baseline", BASE, v, a, th), battery_power(model, v, a, th))
