@@ -28,7 +28,7 @@ from pydantic import ValidationError
 from .errors import NetworkFormatError, UnknownNode
 from .models import ChargerSpec, EdgeSpec, NetworkSpec, NodeSpec
 
-__all__ = ["Network", "load_network", "ChargerInfo"]
+__all__ = ["Network", "load_network", "ChargerInfo", "local_projection"]
 
 
 class UnknownEdgeNode(NetworkFormatError, UnknownNode):
@@ -79,8 +79,20 @@ def _raise_validation(err: ValidationError, prefix: str = "") -> None:
     raise NetworkFormatError(f"{field or 'network'}: {msg}{more}", field=field or None) from None
 
 
-def _local_projection(lat: np.ndarray, lon: np.ndarray):
-    """Azimuthal equidistant projection centred on the mean position [deg -> m]."""
+def local_projection(lat: np.ndarray, lon: np.ndarray):
+    """Azimuthal equidistant projection centred on the mean position [deg -> m].
+
+    Parameters
+    ----------
+    lat, lon : numpy.ndarray
+        Geodetic latitudes and longitudes of the network's nodes [deg].
+
+    Returns
+    -------
+    pyproj.Transformer
+        From ``(lon_deg, lat_deg)`` (EPSG:4326, ``always_xy``) to local ``(x_m, y_m)`` [m];
+        the centre is the mean latitude and the circular mean longitude.
+    """
     from pyproj import CRS, Transformer
 
     lat0 = float(np.mean(lat))
@@ -90,6 +102,11 @@ def _local_projection(lat: np.ndarray, lon: np.ndarray):
     )
     crs = CRS.from_proj4(f"+proj=aeqd +lat_0={lat0} +lon_0={lon0} +datum=WGS84 +units=m +no_defs")
     return Transformer.from_crs("EPSG:4326", crs, always_xy=True)
+
+
+# The former private name, still imported by planner/observations.py and
+# tests/planner/test_observations.py; new code uses local_projection.
+_local_projection = local_projection
 
 
 class Network:
@@ -207,7 +224,7 @@ def _build(
     if all(has_geo) and nodes:
         lat = np.array([n["lat_deg"] for n in nodes], dtype=float)
         lon = np.array([n["lon_deg"] for n in nodes], dtype=float)
-        tr = _local_projection(lat, lon)
+        tr = local_projection(lat, lon)
         x, y = tr.transform(lon, lat)
         for nid, xi, yi, la, lo in zip(
             ids, np.atleast_1d(x), np.atleast_1d(y), lat, lon, strict=False
@@ -388,7 +405,7 @@ def _from_geojson(data: dict) -> Network:
             )
     lat = np.array([n["lat_deg"] for n in nodes])
     lon = np.array([n["lon_deg"] for n in nodes])
-    tr = _local_projection(lat, lon) if nodes else None
+    tr = local_projection(lat, lon) if nodes else None
     edges = []
     for i, coords, props in lines:
         c = np.asarray([[p[0], p[1]] for p in coords], dtype=float)

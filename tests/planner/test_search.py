@@ -730,3 +730,10 @@ def test_planner_imports_are_acyclic():
     for module in sorted(graph):
         if module not in state:
             visit(module, [])
+
+
+def test_no_private_name_imported_from_another_planner_module():
+    _, private = _planner_imports()
+    # planner/observations.py still imports the old name, kept as an alias in planner/network.py
+    # until that module switches to local_projection
+    assert set(private) <= {("observations.py", "_local_projection")}
