@@ -141,6 +141,24 @@ def test_model_per_terrain():
         result.model("sand")
 
 
+def test_identified_model_is_a_vehicle_with_the_same_power():
+    """The thesis parameters per terrain, as a Vehicle on flat ground at constant speed, give
+    the identified model's power through the one physics (energy_model.power)."""
+    from energy_model.power import battery_power
+    from energy_model.vehicle import Vehicle
+
+    speed, power, terrain = _design(trials_per_speed=1)
+    result = identify_parameters(speed, power, terrain)
+    robot = Vehicle(
+        Km=result.Km, Kv=result.Kv, Kt=dict(result.Kt), mass_kg=50.0, drivetrain_efficiency=1.0
+    )
+    per_sample = battery_power(robot, speed, terrain=np.asarray(terrain))
+    expected = [result.model(t).power(v) for t, v in zip(terrain, speed, strict=True)]
+    assert_allclose(per_sample, expected, rtol=1e-15)
+    for t in result.terrains:
+        assert robot.tractive(t) == result.model(t)
+
+
 def _table_arrays():
     terrain = [r[0] for r in TABLE_5_1]
     speed = np.array([r[1] for r in TABLE_5_1])
