@@ -9,7 +9,9 @@ import pytest
 from numpy.testing import assert_allclose
 from scipy.integrate import quad
 
+from energy_model.power import battery_power
 from energy_model.tractive import GRAVITY_MPS2, TractiveModel
+from energy_model.vehicle import Vehicle
 from planner import NetworkFormatError, UnknownTerrain, load_network
 from planner.energy import charge_time_s, edge_energy_wh, edge_time_s
 
@@ -95,6 +97,50 @@ def test_regen_share_and_cache():
     assert edge_energy_wh(net, VEHICLE) is edge_energy_wh(net, VEHICLE)
     with pytest.raises(ValueError):
         edge_energy_wh(net, VEHICLE)[0] = 1.0  # read-only cached array
+
+
+def test_vehicle_and_its_json_fields_give_the_same_energy():
+    """planner.models.Vehicle is the one energy_model Vehicle; a dict of its fields, the
+    Vehicle and its JSON round trip give the same edge energies and times."""
+    from planner import models
+
+    assert models.Vehicle is Vehicle
+    net = hill()
+    vehicle = Vehicle(**VEHICLE)
+    back = Vehicle.model_validate_json(vehicle.model_dump_json())
+    for payload in (0.0, 500.0):
+        e = edge_energy_wh(net, VEHICLE, payload)
+        np.testing.assert_array_equal(edge_energy_wh(net, vehicle, payload), e)
+        np.testing.assert_array_equal(edge_energy_wh(net, back, payload), e)
+    np.testing.assert_array_equal(edge_time_s(net, vehicle), edge_time_s(net, VEHICLE))
+
+
+@pytest.mark.parametrize("payload", [0.0, 800.0])
+def test_edge_energy_is_battery_power_times_time(payload):
+    """Each edge: energy_model.power.battery_power at zero acceleration, on the edge's slope
+    and terrain, times length / speed."""
+    net = hill()
+    vehicle = Vehicle(**VEHICLE)
+    got = edge_energy_wh(net, vehicle, payload)
+    for k, (s, t) in enumerate(net.edge_keys):
+        d = net.graph.edges[s, t]
+        dz = net.graph.nodes[t]["elevation_m"] - net.graph.nodes[s]["elevation_m"]
+        v = d["speed_mps"] or vehicle.cruise_speed_mps
+        slope = math.asin(dz / d["length_m"])
+        p = battery_power(vehicle, v, 0.0, slope, payload, terrain=d["terrain"])
+        assert_allclose(got[k], p * d["length_m"] / v / 3600.0, rtol=1e-12)
+
+
+def test_default_regen_recovers_nothing():
+    """A vehicle that does not state regen_efficiency recovers nothing downhill (the
+    Vehicle's default, 0): the descent costs the auxiliary load alone."""
+    net = hill()
+    k = net.edge_index[("high", "low")]
+    unstated = {key: value for key, value in VEHICLE.items() if key != "regen_efficiency"}
+    assert Vehicle(**unstated).regen_efficiency == 0.0
+    e = edge_energy_wh(net, unstated)
+    assert_allclose(e[k], 400.0 * net.length_m[k] / 12.0 / 3600.0, rtol=1e-12)
+    np.testing.assert_array_equal(e, edge_energy_wh(net, dict(VEHICLE, regen_efficiency=0.0)))
 
 
 def test_unknown_terrain_names_edge_and_terrain():

@@ -225,6 +225,34 @@ def test_trace_needs_geodetic_network_and_enough_samples():
         observations_from_trace(_square_network(), short, VEHICLE)
 
 
+def test_vehicle_and_its_json_fields_give_the_same_observations():
+    """The observations' energies use the one Vehicle: its object and a dict of its fields
+    agree; without regen_efficiency nothing is recovered, so no traversal costs less."""
+    from energy_model.vehicle import Vehicle
+
+    net = _square_network()
+    trace = _drive(net, ["S", "A", "B", "C"], 10.0, 0.5, np.random.default_rng(3))
+    obs = observations_from_trace(net, trace, VEHICLE)
+    assert len(obs) == 2
+    assert observations_from_trace(net, trace, Vehicle(**VEHICLE)) == obs
+    unstated = {k: v for k, v in VEHICLE.items() if k != "regen_efficiency"}
+    again = observations_from_trace(net, trace, unstated)
+    assert [o["source"] for o in again] == [o["source"] for o in obs]
+    assert all(a["energy_wh"] <= b["energy_wh"] for a, b in zip(obs, again, strict=True))
+
+
+def test_bad_vehicle_is_named():
+    from planner import NetworkFormatError, UnknownTerrain
+
+    net = _square_network()
+    trace = _drive(net, ["S", "A", "B", "C"], 10.0, 0.5, np.random.default_rng(4))
+    with pytest.raises(NetworkFormatError, match="vehicle.Km") as info:
+        observations_from_trace(net, trace, dict(VEHICLE, Km=float("nan")))
+    assert info.value.field == "vehicle.Km"
+    with pytest.raises(UnknownTerrain, match="'road'"):
+        observations_from_trace(net, trace, dict(VEHICLE, Kt={"track": 500.0}))
+
+
 # ------------------------------------------------------------------ the planner uses them
 
 
