@@ -62,7 +62,15 @@ import math
 import numpy as np
 from pydantic import ValidationError
 
-from . import _kernels as K
+from ._kernels import (
+    least_start_requirement,
+    reverse_astar,
+    reverse_dijkstra,
+    reverse_dijkstra_multi,
+    reverse_lex_dijkstra,
+    reverse_lex_spfa,
+    tree_requirements,
+)
 from ._kernels_search import label_search
 from .energy import ChargeCurve, edge_energy_wh, edge_time_s
 from .errors import NetworkFormatError, PlannerError
@@ -215,7 +223,7 @@ def _astar_scale(net: Network, tau: np.ndarray) -> float:
 
 
 def _reverse_time(net: Network, tau: np.ndarray, d: int):
-    return K.reverse_dijkstra(net.in_indptr, net.in_edges, net.edge_source, tau, d, net.n_nodes)
+    return reverse_dijkstra(net.in_indptr, net.in_edges, net.edge_source, tau, d, net.n_nodes)
 
 
 def simulate_walk(net: Network, energy_wh, time_s, chargers, battery: Battery, edges, stops):
@@ -285,34 +293,82 @@ def simulate_walk(net: Network, energy_wh, time_s, chargers, battery: Battery, e
 
 
 class LabelSearch:
-    """One query's label search (see the module docstring)."""
+    """One query's label search (the algorithm of the module docstring).
+
+    Built by :func:`plan`; :meth:`prepare` and :meth:`prepare_energy` compute the bounds,
+    :meth:`run` searches (compiled or Python, after ``engine``) and :meth:`walk_of` reads the
+    chosen walk back. Node and edge indices are the network's internal ones.
+
+    Attributes
+    ----------
+    net : Network
+    energy_wh, time_s : numpy.ndarray
+        Per-edge energy [Wh] and drive time [s].
+    chargers : list
+        Per-node :class:`~planner.energy.ChargeCurve` or None.
+    origin, destination : int
+        Node indices of the query.
+    energy_obj : bool
+        The objective is energy (else time).
+    capacity_wh, soc_start_wh, soc_min_wh, soc_max_wh : float
+        Battery capacity ``C`` and the start, reserve and charging cap SoC [Wh].
+    eps : float
+        Margin added to a just-enough charge so that the re-simulation stays above the
+        reserve, ``1e-9 C`` [Wh].
+    energy_tol_wh : float
+        Tolerance of energy comparisons, ``1e-9 C`` [Wh].
+    fastest_charge_s_per_wh : float
+        Charging seconds per Wh at the highest power of any charger (inf without chargers).
+    time_to_go, next_edge_time : numpy.ndarray
+        Reverse Dijkstra on time (:meth:`prepare`): least drive time to the destination [s]
+        and the first edge of such a path per node.
+    energy_to_go, energy_path_time_s, next_edge_energy : numpy.ndarray
+        Energy bound (:meth:`prepare_energy`): least energy to go [Wh] (regeneration-aware),
+        the drive time along that path [s] and its first edge per node.
+    energy_tree_need, energy_tree_top, energy_tree_total : numpy.ndarray
+        Along the least-energy tree: least SoC to follow it without charging, most SoC at
+        which it never meets the cap, and its summed energy [Wh]
+        (:func:`planner._kernels.tree_requirements`).
+    energy_bounds_partial : bool
+        The energy bound was settled only up to the origin (the no-charge fast path).
+    neg_cycle : bool
+        Bellman-Ford met a cycle of negative energy (no elevation potential exists): the
+        energy distances are not valid and the energy bound is the trivial
+        ``soc_min - soc_max`` [Wh].
+    labels : list
+        Labels of the Python search (:data:`planner.label_table.LABEL_NODE` ... columns).
+    compiled_labels, compiled_stops : numpy.ndarray
+        Label and stop tables of the compiled search (columns in :mod:`planner.label_table`).
+    n_labels, n_pop : int
+        Labels created and labels expanded by the last :meth:`run`.
+    """
 
     def __init__(self, net, e, tau, chargers, battery, o, d, objective, engine="compiled"):
         self.engine = engine
-        self.hE = None
-        self.partial = False
+        self.energy_to_go = None
+        self.energy_bounds_partial = False
         self.neg_cycle = False
-        self.net, self.e, self.tau, self.ch = net, e, tau, chargers
-        self.o, self.d = o, d
+        self.net, self.energy_wh, self.time_s, self.chargers = net, e, tau, chargers
+        self.origin, self.destination = o, d
         self.energy_obj = objective == "energy"
         C = battery.capacity_wh
-        self.C = C
-        self.cap = battery.soc_max * C
-        self.smin = battery.soc_min * C
-        self.s0 = battery.soc_initial * C
+        self.capacity_wh = C
+        self.soc_max_wh = battery.soc_max * C
+        self.soc_min_wh = battery.soc_min * C
+        self.soc_start_wh = battery.soc_initial * C
         self.eps = 1e-9 * C
-        self.tolE = 1e-9 * C
+        self.energy_tol_wh = 1e-9 * C
         pmax = 0.0
         for node in net.chargers:
             pmax = max(pmax, chargers[net.node_index[node]].p_max)
-        self.rate_min = 3600.0 / pmax if pmax > 0 else _INF  # [s/Wh]
+        self.fastest_charge_s_per_wh = 3600.0 / pmax if pmax > 0 else _INF  # [s/Wh]
 
     # -------------------------------------------------------------- bounds
     def prepare(self):
         """Reverse Dijkstra on time; False if the origin cannot reach the destination."""
         net = self.net
-        self.hT, self.nextT, _ = _reverse_time(net, self.tau, self.d)
-        return self.hT[self.o] < _INF
+        self.time_to_go, self.next_edge_time, _ = _reverse_time(net, self.time_s, self.destination)
+        return self.time_to_go[self.origin] < _INF
 
     def prepare_energy(self, stop_at=-1):
         """Energy cost to go (valid with regeneration): Dijkstra on costs reduced by the
@@ -321,62 +377,68 @@ class LabelSearch:
         no-charge fast path); the search then calls this again in full."""
         net = self.net
         n = net.n_nodes
-        beta = _energy_potential(net, self.e)
+        beta = _energy_potential(net, self.energy_wh)
         if beta is not None:
             phi = beta * net.elevation_m
-            w1 = self.e - beta * net.dz_m
+            w1 = self.energy_wh - beta * net.dz_m
             w1 = _readonly(np.maximum(w1, 0.0))  # rounding only: w1 >= 0 by choice of beta
-            d1, d2, nxt = K.reverse_lex_dijkstra(
+            d1, d2, nxt = reverse_lex_dijkstra(
                 net.in_indptr,
                 net.in_edges,
                 net.edge_source,
                 w1,
-                self.tau,
-                self.d,
+                self.time_s,
+                self.destination,
                 n,
-                self.tolE,
+                self.energy_tol_wh,
                 stop_at,
             )
             # reduced cost to go d1 = dist + phi(v) - phi(d)  =>  dist = d1 - phi(v) + phi(d)
-            d1 = d1 - phi + phi[self.d]
+            d1 = d1 - phi + phi[self.destination]
             # a valid lower bound regardless of rounding in the potential
-            d1 -= 1e-9 * (np.abs(phi) + abs(phi[self.d]) + 1.0)
+            d1 -= 1e-9 * (np.abs(phi) + abs(phi[self.destination]) + 1.0)
             ok = True
         else:
-            d1, d2, nxt, ok = K.reverse_lex_spfa(
+            d1, d2, nxt, ok = reverse_lex_spfa(
                 net.in_indptr,
                 net.in_edges,
                 net.edge_source,
                 net.edge_target,
-                self.e,
-                self.tau,
-                self.d,
+                self.energy_wh,
+                self.time_s,
+                self.destination,
                 n,
-                self.tolE,
+                self.energy_tol_wh,
             )
-        self.partial = stop_at >= 0
+        self.energy_bounds_partial = stop_at >= 0
         if ok:
-            self.hE = d1
-            self.hE_t = d2
-            self.nextE = nxt
-            self.reqE, self.topE, self.totE = K.tree_requirements(
-                nxt, net.edge_target, self.e, self.d, self.smin, self.cap, n
+            self.energy_to_go = d1
+            self.energy_path_time_s = d2
+            self.next_edge_energy = nxt
+            self.energy_tree_need, self.energy_tree_top, self.energy_tree_total = tree_requirements(
+                nxt,
+                net.edge_target,
+                self.energy_wh,
+                self.destination,
+                self.soc_min_wh,
+                self.soc_max_wh,
+                n,
             )
         else:
             self.neg_cycle = True
             # future drawn energy >= s - cap >= soc_min*C - cap
-            self.hE = np.full(n, self.smin - self.cap)
-            self.hE_t = np.zeros(n)
-            self.nextE = None
+            self.energy_to_go = np.full(n, self.soc_min_wh - self.soc_max_wh)
+            self.energy_path_time_s = np.zeros(n)
+            self.next_edge_energy = None
 
     # -------------------------------------------------------------- charge cost
     def ccost(self, u, uy, x):
         if x <= 0.0:
             return 0.0
-        return self.ch[u].time(uy, uy + x)
+        return self.chargers[u].time(uy, uy + x)
 
     def rates(self, u, uy, r):
-        cc = self.ch[u]
+        cc = self.chargers[u]
         if cc.constant:
             rate = 3600.0 / cc.power_w
             return rate, rate
@@ -385,7 +447,7 @@ class LabelSearch:
     # -------------------------------------------------------------- dominance
     def dominates(self, a, b):
         """Label ``a`` dominates label ``b`` (same node) for every continuation."""
-        L = self.L
+        L = self.labels
         ta, Da, sa, ua, uya, ra = L[a][1], L[a][2], L[a][3], L[a][4], L[a][7], L[a][8]
         tb, Db, sb, ub, uyb, rb = L[b][1], L[b][2], L[b][3], L[b][4], L[b][7], L[b][8]
         tol = 1e-9
@@ -400,9 +462,9 @@ class LabelSearch:
             c0 = 0.0
         if self.energy_obj:
             excess = max(0.0, sa - sb)
-            if Da + excess < Db - self.tolE:
+            if Da + excess < Db - self.energy_tol_wh:
                 return True
-            if Da + excess > Db + self.tolE:
+            if Da + excess > Db + self.energy_tol_wh:
                 return False
         if ta + c0 > tb + tol:
             return False
@@ -418,7 +480,7 @@ class LabelSearch:
         if sa_ <= ib or ua < 0:
             # a's marginal charge cost never exceeds b's (or a already holds b's best SoC)
             return True
-        cca, ccb = self.ch[ua], self.ch[ub]
+        cca, ccb = self.chargers[ua], self.chargers[ub]
         xa = max(0.0, sb + rb - sa)
         if xa > ra + tol:
             return False
@@ -431,9 +493,9 @@ class LabelSearch:
         net = self.net
         init = np.full(net.n_nodes, _INF)
         for c in net.charger_nodes:
-            init[c] = self.hT[c]
-        return K.reverse_dijkstra_multi(
-            net.in_indptr, net.in_edges, net.edge_source, self.tau, init, net.n_nodes
+            init[c] = self.time_to_go[c]
+        return reverse_dijkstra_multi(
+            net.in_indptr, net.in_edges, net.edge_source, self.time_s, init, net.n_nodes
         )
 
     def run(self):
@@ -450,38 +512,48 @@ class LabelSearch:
             if self.neg_cycle:
                 reqE = topE = totE = empty
             else:
-                reqE, topE, totE = self.reqE, self.topE, self.totE
+                reqE, topE, totE = (
+                    self.energy_tree_need,
+                    self.energy_tree_top,
+                    self.energy_tree_total,
+                )
         else:
-            reqT, _, _ = K.tree_requirements(
-                self.nextT, net.edge_target, self.e, self.d, self.smin, self.cap, n
+            reqT, _, _ = tree_requirements(
+                self.next_edge_time,
+                net.edge_target,
+                self.energy_wh,
+                self.destination,
+                self.soc_min_wh,
+                self.soc_max_wh,
+                n,
             )
             reqE = topE = totE = empty
         viaT = self.via_charger()
-        arrs = _charger_arrays(net, self.ch, self.C)
+        arrs = _charger_arrays(net, self.chargers, self.capacity_wh)
         L, S, lab, delta, kind, nL, npop, overflow = label_search(
             n,
             net.out_indptr,
             net.out_edges,
             net.edge_target,
-            np.asarray(self.e, float),
-            np.asarray(self.tau, float),
-            self.hT,
-            self.hE,
+            np.asarray(self.energy_wh, float),
+            np.asarray(self.time_s, float),
+            self.time_to_go,
+            self.energy_to_go,
             viaT,
             reqT,
             reqE,
             topE,
             totE,
-            self.hE_t,
+            self.energy_path_time_s,
             self.neg_cycle,
-            self.o,
-            self.d,
-            self.s0,
-            self.smin,
-            self.cap,
+            self.origin,
+            self.destination,
+            self.soc_start_wh,
+            self.soc_min_wh,
+            self.soc_max_wh,
             self.eps,
-            self.tolE,
-            self.rate_min,
+            self.energy_tol_wh,
+            self.fastest_charge_s_per_wh,
             self.energy_obj,
             *arrs,
             CURVE_SPLITS,
@@ -492,7 +564,7 @@ class LabelSearch:
             raise PlannerError(f"search stopped at its limit of {MAX_LABELS} labels")
         if kind == COMPLETION_NONE:
             return None
-        self.cL, self.cS = L, S
+        self.compiled_labels, self.compiled_stops = L, S
         completion = {
             COMPLETION_LABEL: None,
             COMPLETION_TIME_TREE: "time",
@@ -501,15 +573,17 @@ class LabelSearch:
         return (int(lab), float(delta), completion, "compiled")
 
     def run_python(self):
-        net, e, tau, ch = self.net, self.e, self.tau, self.ch
-        o, d = self.o, self.d
-        hT, hE = self.hT, self.hE
-        smin, cap, eps = self.smin, self.cap, self.eps
+        net, e, tau, ch = self.net, self.energy_wh, self.time_s, self.chargers
+        o, d = self.origin, self.destination
+        hT, hE = self.time_to_go, self.energy_to_go
+        smin, cap, eps = self.soc_min_wh, self.soc_max_wh, self.eps
         energy_obj = self.energy_obj
-        rate_min = self.rate_min
+        rate_min = self.fastest_charge_s_per_wh
         indptr, out_edges, etarget = net.out_indptr, net.out_edges, net.edge_target
         if not energy_obj:
-            reqT, _, _ = K.tree_requirements(self.nextT, etarget, e, d, smin, cap, net.n_nodes)
+            reqT, _, _ = tree_requirements(
+                self.next_edge_time, etarget, e, d, smin, cap, net.n_nodes
+            )
         else:
             reqT = None
         # time to the destination through some charger (a label short of energy beyond its
@@ -517,17 +591,17 @@ class LabelSearch:
         init = np.full(net.n_nodes, _INF)
         for c in net.charger_nodes:
             init[c] = hT[c]
-        viaT = K.reverse_dijkstra_multi(
+        viaT = reverse_dijkstra_multi(
             net.in_indptr, net.in_edges, net.edge_source, tau, init, net.n_nodes
         )
         # label: [node, t, D, s, u, ud, ua, uy, r, parent, edge, depth, stops]
-        L = self.L = []
+        L = self.labels = []
         alive = []
         closed = []
         at_node: dict[int, list[int]] = {}
         heap = []
         best = [(_INF, _INF), None]  # (key), (label, delta, completion)
-        tolE = self.tolE
+        tolE = self.energy_tol_wh
         neg = self.neg_cycle
 
         def improves(c1, c2):
@@ -622,9 +696,9 @@ class LabelSearch:
             heapq.heappush(heap, (k1, k2, lab))
 
         # origin
-        if self.s0 < smin:
+        if self.soc_start_wh < smin:
             return None
-        arrive([o, 0.0, 0.0, self.s0, -1, -1, 0.0, 0.0, 0.0, -1, -1, 0, ()])
+        arrive([o, 0.0, 0.0, self.soc_start_wh, -1, -1, 0.0, 0.0, 0.0, -1, -1, 0, ()])
         n_pop = 0
         while heap:
             k1, k2, lab = heapq.heappop(heap)
@@ -672,7 +746,7 @@ class LabelSearch:
 
     def charger_options(self, rec, cw):
         w, t, D, s, u, ud, ua, uy, r, parent, edge, depth, stops = rec
-        cap = self.cap
+        cap = self.soc_max_wh
         out = []
 
         def switch(t_, s_, stops_):
@@ -686,7 +760,7 @@ class LabelSearch:
         if u < 0:
             out.append(switch(t, s, stops))
             return out
-        cu = self.ch[u]
+        cu = self.chargers[u]
         both_constant = cu.constant and cw.constant
         if both_constant and cu.power_w <= cw.power_w:
             out.append(switch(t, s, commit(uy)))
@@ -698,7 +772,7 @@ class LabelSearch:
         if r > 1e-12 and not both_constant:
             # fills that bring the SoC here to a level of a fixed grid over the usable window
             # (a finite set, so revisiting chargers cannot breed new SoC values forever)
-            smin = self.smin
+            smin = self.soc_min_wh
             for k in range(1, CURVE_SPLITS):
                 x = smin + (cap - smin) * k / CURVE_SPLITS - s
                 if 1e-12 < x < r - 1e-12:
@@ -711,37 +785,43 @@ class LabelSearch:
 
     def complete_now(self, lab, reqT, offer):
         """Offer the best no-charge tree completion; True if it is optimal for this label."""
-        rec = self.L[lab]
+        rec = self.labels[lab]
         w, t, D, s, u, uy, r = rec[0], rec[1], rec[2], rec[3], rec[4], rec[7], rec[8]
         if not self.energy_obj:
             R = reqT[w]
             if R == _INF:
                 return False
             if s >= R:
-                offer(t + self.hT[w], 0.0, lab, 0.0, "time")
+                offer(t + self.time_to_go[w], 0.0, lab, 0.0, "time")
                 return True
             if u >= 0 and s + r >= R + self.eps:
                 x = R - s + self.eps
-                offer(t + self.ccost(u, uy, x) + self.hT[w], 0.0, lab, x, "time")
+                offer(t + self.ccost(u, uy, x) + self.time_to_go[w], 0.0, lab, x, "time")
             return False
         if self.neg_cycle:
             return False
-        R, top = self.reqE[w], self.topE[w]
+        R, top = self.energy_tree_need[w], self.energy_tree_top[w]
         if R == _INF or R > top:
             return False
         if R <= s <= top:
-            offer(D + self.totE[w], t + self.hE_t[w], lab, 0.0, "energy")
+            offer(D + self.energy_tree_total[w], t + self.energy_path_time_s[w], lab, 0.0, "energy")
             return True
         if u >= 0 and s < R and s + r >= R + self.eps and R + self.eps <= top:
             x = R - s + self.eps
-            offer(D + self.totE[w], t + self.ccost(u, uy, x) + self.hE_t[w], lab, x, "energy")
+            offer(
+                D + self.energy_tree_total[w],
+                t + self.ccost(u, uy, x) + self.energy_path_time_s[w],
+                lab,
+                x,
+                "energy",
+            )
         return False
 
     # -------------------------------------------------------------- reconstruction
     def walk_of(self, found):
         lab, delta, completion = found[:3]
         if len(found) > 3:
-            L, S = self.cL, self.cS
+            L, S = self.compiled_labels, self.compiled_stops
             rec = L[lab]
             edges = []
             j = lab
@@ -765,7 +845,7 @@ class LabelSearch:
                 rec[LABEL_CHARGER_DEPARTURE],
             ]
         else:
-            L = self.L
+            L = self.labels
             rec = L[lab]
             edges = []
             j = lab
@@ -779,10 +859,10 @@ class LabelSearch:
         if u >= 0 and uy + delta > ua + 1e-12:
             stops[ud] = uy + delta
         if completion is not None:
-            nxt = self.nextT if completion == "time" else self.nextE
+            nxt = self.next_edge_time if completion == "time" else self.next_edge_energy
             v = rec[0]
             guard = 0
-            while v != self.d and guard <= self.net.n_nodes:
+            while v != self.destination and guard <= self.net.n_nodes:
                 k = int(nxt[v])
                 edges.append(k)
                 v = int(self.net.edge_target[k])
@@ -922,7 +1002,7 @@ def plan(query, network=None, *, observations=None, engine: str = "compiled") ->
         )
     if q.objective == "time":
         # fastest path by reverse A*; if the battery carries it without charging, it is optimal
-        cost, nxt = K.reverse_astar(
+        cost, nxt = reverse_astar(
             net.in_indptr,
             net.in_edges,
             net.edge_source,
@@ -952,27 +1032,27 @@ def plan(query, network=None, *, observations=None, engine: str = "compiled") ->
             sim = simulate_walk(net, e, tau, chargers, battery, edges, {})
             if sim["feasible"]:
                 return _answer_from_sim(net, sim, battery, sim["nodes"], "time-optimal (exact)")
-    S = LabelSearch(net, e, tau, chargers, battery, o, d, q.objective, engine)
+    search = LabelSearch(net, e, tau, chargers, battery, o, d, q.objective, engine)
     found = None
     if q.objective == "energy":
-        S.prepare_energy(stop_at=o)
-        if not S.neg_cycle and S.reqE[o] <= s0 <= S.topE[o]:
+        search.prepare_energy(stop_at=o)
+        if not search.neg_cycle and search.energy_tree_need[o] <= s0 <= search.energy_tree_top[o]:
             found = (None, 0.0, "energy")
-    if found is None and not S.prepare():
+    if found is None and not search.prepare():
         return Answer(
             feasible=False,
             reason=f"unreachable: no path from {q.origin!r} to {q.destination!r}",
             unreachable=True,
         )
     if found is None:
-        if S.hE is None or S.partial:
-            S.prepare_energy()
-        found = S.run()
+        if search.energy_to_go is None or search.energy_bounds_partial:
+            search.prepare_energy()
+        found = search.run()
         if found is None:
             return _infeasible_energy(net, e, chargers, battery, o, d, None)
-        edges, stops = S.walk_of(found)
+        edges, stops = search.walk_of(found)
     else:
-        nxt = S.nextT if found[2] == "time" else S.nextE
+        nxt = search.next_edge_time if found[2] == "time" else search.next_edge_energy
         edges, v = [], o
         while v != d:
             k = int(nxt[v])
@@ -995,7 +1075,7 @@ def _infeasible_energy(net, e, chargers, battery, o, d, why) -> Answer:
     C = battery.capacity_wh
     smin, cap, s0 = battery.soc_min * C, battery.soc_max * C, battery.soc_initial * C
     is_ch = np.array([c is not None for c in chargers], dtype=np.bool_)
-    need = K.least_start_requirement(
+    need = least_start_requirement(
         net.in_indptr,
         net.in_edges,
         net.edge_source,
@@ -1013,7 +1093,7 @@ def _infeasible_energy(net, e, chargers, battery, o, d, why) -> Answer:
     src, dst = net.node_ids[o], net.node_ids[d]
     if need_o == _INF:
         # distinguish topology from energy
-        reach = K.reverse_dijkstra(
+        reach = reverse_dijkstra(
             net.in_indptr,
             net.in_edges,
             net.edge_source,
