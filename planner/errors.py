@@ -50,7 +50,13 @@ class UnknownTerrain(PlannerError, KeyError):
 
 
 class RouteInfeasible(PlannerError):
-    """No battery-feasible route exists; ``reason`` says why."""
+    """No battery-feasible route exists; ``reason`` says why.
+
+    Nothing in the planner raises it: :func:`planner.plan` returns infeasibility as an
+    :class:`~planner.models.Answer` with ``feasible=False`` (``reason``, ``unreachable``,
+    ``extra_start_energy_wh``), and :func:`planner.search.simulate_walk` reports it as
+    ``feasible`` False in its result. Kept for callers that still catch it.
+    """
 
     def __init__(self, reason: str, *, unreachable: bool = False, **details):
         self.reason = reason

@@ -917,6 +917,14 @@ def _repair_and_simulate(net, e, tau, chargers, battery, edges, stops):
 def plan(query, network=None, *, observations=None, engine: str = "compiled") -> Answer:
     """Plan a battery-feasible optimal route with charging stops.
 
+    An infeasible query is an answer, not an exception: when no battery-feasible route exists,
+    the :class:`~planner.models.Answer` has ``feasible=False``, a ``reason``, ``unreachable``
+    True when no path joins origin and destination at all, and ``extra_start_energy_wh``, the
+    least additional start energy [Wh] that would make the route feasible, when one exists.
+    Errors are raised only for bad input: :class:`~planner.errors.NetworkFormatError`,
+    :class:`~planner.errors.UnknownNode`, :class:`~planner.errors.UnknownTerrain`.
+    :class:`~planner.errors.RouteInfeasible` is never raised.
+
     Parameters
     ----------
     query : dict or Query
@@ -937,12 +945,22 @@ def plan(query, network=None, *, observations=None, engine: str = "compiled") ->
     -------
     Answer
         The route, charging stops, energy [Wh], times [s] and final SoC; ``feasible`` False
-        with a ``reason`` when no route exists.
+        with a ``reason`` (and ``unreachable``, ``extra_start_energy_wh``) when no route
+        exists.
 
     Raises
     ------
-    NetworkFormatError, UnknownNode, UnknownTerrain
-        Bad field, unknown node, terrain missing in the vehicle.
+    NetworkFormatError
+        A malformed query, network, vehicle or battery field, an unknown ``engine``, or
+        ``observations.apply`` not returning one finite energy per edge.
+    UnknownNode
+        Origin, destination or an edge end not in the network.
+    UnknownTerrain
+        An edge's terrain has no ``Kt`` in the vehicle.
+    PlannerError
+        Not for infeasibility either: only when the search meets its limit of
+        ``MAX_LABELS`` labels, or on an internal failure (a chosen walk failing its exact
+        re-simulation).
     """
     q = _parse_query(query, network)
     if network is None:

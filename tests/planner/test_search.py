@@ -481,6 +481,33 @@ def test_errors_and_unreachable():
     }
 
 
+@pytest.mark.parametrize("engine", ["compiled", "python"])
+@pytest.mark.parametrize("objective", ["time", "energy"])
+def test_infeasible_queries_are_answers_not_exceptions(objective, engine):
+    net = line_net([0, 0, 0], chargers=[{"node": "v1", "power_w": 10000.0}])
+    e = edge_energy_wh(net, VEHICLE)
+    window = float(e[0] + e[1])  # the whole trip, between reserve and cap
+
+    def ask(o, d, **battery):
+        return plan(query(o, d, battery, objective), network=net, engine=engine)
+
+    unreachable = ask("v2", "v0", capacity_wh=10 * window, soc_initial=0.9)
+    assert not unreachable.feasible and unreachable.unreachable
+    assert unreachable.extra_start_energy_wh is None
+    # short of energy on the first leg, before the charger: the extra start energy would do
+    short = ask("v0", "v2", capacity_wh=10 * window, soc_initial=0.5 * e[0] / (10 * window))
+    assert not short.feasible and short.unreachable is False
+    assert_allclose(short.extra_start_energy_wh, 0.5 * e[0], rtol=1e-6)
+    assert short.reason.startswith("not enough energy")
+    below = ask("v0", "v2", capacity_wh=10 * window, soc_initial=0.05, soc_min=0.1)
+    assert not below.feasible and below.unreachable is False
+    assert "below its reserve" in below.reason and below.extra_start_energy_wh > 0
+    # a leg longer than the usable window: no start SoC would do
+    too_long = ask("v0", "v2", capacity_wh=0.5 * float(e[0]), soc_initial=1.0)
+    assert not too_long.feasible and too_long.unreachable is False
+    assert too_long.extra_start_energy_wh is None and "soc_max" in too_long.reason
+
+
 def with_curves(net, seed):
     """The same network with every charger given a tapering curve."""
     rng = np.random.default_rng(seed)
