@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from energy_model.trace import Trace
-from planner.network import _local_projection, load_network
+from planner.network import load_network, local_projection
 from planner.observations import ObservationStore, observations_from_trace
 
 from .reference import edge_energy_wh
@@ -174,7 +174,7 @@ def _drive(net, route, speed_mps, stop_fraction, rng, sigma_m=1.5, dt=1.0):
     y = np.interp(s, cum, xy[:, 1]) + rng.normal(0, sigma_m, t.size)
     lat = np.array([net.graph.nodes[n]["lat_deg"] for n in net.node_ids])
     lon = np.array([net.graph.nodes[n]["lon_deg"] for n in net.node_ids])
-    lo, la = _local_projection(lat, lon).transform(x, y, direction="INVERSE")
+    lo, la = local_projection(lat, lon).transform(x, y, direction="INVERSE")
     return Trace(
         time_s=t + 1000.0, lat_deg=np.asarray(la), lon_deg=np.asarray(lo), name="synthetic"
     )
