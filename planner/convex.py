@@ -11,8 +11,9 @@ can both finish and verify its answers:
   deadline (a convex program: energy per metre of the tractive model is convex in speed).
 
 State of charge is handled in watt-hours, ``C = capacity_wh``; the semantics are those of the
-planner: along an edge ``s' = min(s - energy_wh, soc_max*C)``, at a charger any amount up to
-``soc_max*C`` may be added, and ``s >= soc_min*C`` at every node, arrival included.
+planner (the module docstring of ``planner/search.py``): along an edge
+``s' = min(s - energy_wh, soc_max*C)``, at a charger any amount up to ``soc_max*C`` may be
+added, and ``s >= soc_min*C`` at every node, arrival included.
 """
 
 from __future__ import annotations
@@ -668,7 +669,8 @@ def edge_energy_per_m_wh(speed_mps, kt_n, *, Km, Kv, regen_efficiency, auxiliary
     """Battery energy per metre at constant speed [Wh/m].
 
     ``e(v) = (r P + (1 - r) max(P, 0) + P_aux) / v / 3600`` with
-    ``P = Km (Kv v^2 + Kt)^2 + (Kv v^2 + Kt) v`` (Eq. 3.2; Kt includes grade and payload).
+    ``P = Km (Kv v^2 + Kt)^2 + (Kv v^2 + Kt) v`` (Eq. 3.2 of the thesis; Kt includes grade and
+    payload).
 
     Parameters
     ----------
@@ -869,7 +871,7 @@ def _eco_problem(L, kt, vmin, vmax, Km, Kv, r, aux):
 
 
 def edge_force_n(length_m, dz_m, kt_terrain_n, *, mass_kg, payload_kg, drivetrain_efficiency):
-    """Edge force term of the planner's Semantics [N].
+    """Edge force term of the planner's edge energy (``planner/energy.py``) [N].
 
     ``Kt_edge = Kt[terrain] (m / mass_kg) cos(theta) + m g sin(theta) / eta``,
     ``sin(theta) = dz / length_m``, ``m = mass_kg + payload_kg``, ``g = 9.80665``.

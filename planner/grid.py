@@ -2,9 +2,11 @@
 
 This is the project's own copy of the benchmark generator used for side-by-side comparisons
 with other routing engines, so that scenarios and benchmarks run without external files. It
-produces exactly the same network as the reference script (same topology, spacing, elevation
-function, terrain rule drawn with ``random.Random(42)``, chargers and reference vehicle) and
-the same query set (``random.Random(7)``); a test checks the equality.
+produces exactly the same network as the shared generator script, which lives outside this
+repository (``benchmarks/planner_grid.py --grid-script``), with the same topology, spacing,
+elevation function, terrain rule drawn with ``random.Random(42)``, chargers and reference
+vehicle, and the same query set (``random.Random(7)``); ``tests/planner/test_grid.py`` checks
+the equality when that script is present.
 
 Layout: node ``i*n + j`` (as a string) sits at row ``i`` (north) and column ``j`` (east),
 ``spacing_m`` apart, on geodetic coordinates around 23 deg S, 120 deg E. Each pair of

@@ -1,6 +1,7 @@
 """Route network: loading, validation, and the compact arrays the search runs on.
 
-A network is loaded once (:func:`load_network`) from the JSON of the planner issue, a GeoJSON
+A network is loaded once (:func:`load_network`) from the planner's network JSON (the fields of
+:class:`~planner.models.NetworkSpec`; ``scenarios/examples/farm_network.json`` is one), a GeoJSON
 FeatureCollection of LineString features, GraphML, a dict, a :class:`~planner.models.NetworkSpec`
 or a :class:`networkx.DiGraph`. The :class:`Network` keeps the networkx graph as the public model
 and builds, once, the arrays the search needs: node and edge index, CSR adjacency in both

@@ -1,6 +1,8 @@
 """Optimal battery-feasible routes with charging stops.
 
-Semantics (the planner issue): SoC ``s`` in Wh, start ``soc_initial*C``; along an edge
+Semantics (also those of ``planner/convex.py`` and ``tests/planner/reference.py``; the edge
+energies and times are those of ``planner/energy.py``, with the tractive power of Eq. 3.2 of
+the thesis): SoC ``s`` in Wh, start ``soc_initial*C``; along an edge
 ``s' = min(s - energy_wh, soc_max*C)``; ``s >= soc_min*C`` at every node, the origin and the
 arrival included; at a charger node any amount may be added up to ``soc_max*C``; a route is a
 walk. ``time`` minimises drive plus charging time; ``energy`` minimises the energy drawn,

@@ -1,14 +1,17 @@
-"""Independent reference for the planner: edge costs from the stated semantics, brute force over
-walks, and a recomputation of an answer's figures.
+"""Independent reference for the planner: edge costs from the planner's semantics, brute force
+over walks, and a recomputation of an answer's figures.
 
 Nothing here uses the planner's energy or search code; only the pydantic request models parse
-the input. Edge energy follows the Semantics of the planner issue literally:
+the input. Edge energy follows the formula of the module docstring of ``planner/energy.py``
+literally (``P`` is Eq. 3.2 of the thesis):
 
     sin(theta) = dz / length_m,  m = mass_kg + payload_kg,
     Kt_edge = Kt[terrain] (m / mass_kg) cos(theta) + m g sin(theta) / drivetrain_efficiency,
     P = Km (Kv v^2 + Kt_edge)^2 + (Kv v^2 + Kt_edge) v,
     P_battery = (regen_efficiency P if P < 0 else P) + auxiliary_power_w,
     energy_wh = P_battery (length_m / v) / 3600.
+
+The state-of-charge rules are those of the module docstring of ``planner/search.py``.
 
 **Which walks the brute force enumerates, and why that suffices.** Every cycle of the network
 has positive battery energy (gravity cancels around a cycle, ``r <= 1`` only shrinks negative
@@ -52,7 +55,7 @@ from scipy.optimize import linprog
 
 from planner.models import Battery, NetworkSpec, Vehicle
 
-G = 9.80665  # [m/s^2], as the planner's Semantics state
+G = 9.80665  # [m/s^2], energy_model.tractive.GRAVITY_MPS2, written out
 
 
 # --------------------------------------------------------------------------------------------
@@ -61,7 +64,7 @@ G = 9.80665  # [m/s^2], as the planner's Semantics state
 
 
 def edge_energy_wh(length_m, dz_m, terrain_kt_n, v_mps, vehicle: Vehicle, payload_kg):
-    """Battery energy of one edge, the Semantics formula written out [Wh]."""
+    """Battery energy of one edge, the formula of ``planner/energy.py`` written out [Wh]."""
     sin_t = dz_m / length_m
     cos_t = math.sqrt(max(0.0, 1.0 - sin_t * sin_t))
     m = vehicle.mass_kg + payload_kg
@@ -87,7 +90,7 @@ class RefNetwork:
 
 
 def ref_network(network, vehicle, payload_kg=0.0) -> RefNetwork:
-    """Edge energies and times of a network from the Semantics (local x_m/y_m nodes only)."""
+    """Edge energies and times of a network from that formula (local x_m/y_m nodes only)."""
     spec = network if isinstance(network, NetworkSpec) else NetworkSpec.model_validate(network)
     veh = vehicle if isinstance(vehicle, Vehicle) else Vehicle.model_validate(vehicle)
     z = {n.id: n.elevation_m for n in spec.nodes}

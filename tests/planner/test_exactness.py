@@ -2,10 +2,10 @@
 
 200 seeded random small networks (up to 8 nodes, hills with regeneration, constant and curved
 chargers, tight batteries, unreachable and not-enough-energy cases). The reference computes
-edge energies itself from the Semantics formula (tests/planner/reference.py) and finishes each
-candidate walk with the fixed-walk LP (scipy/HiGHS in this inner loop; the library's
-cvxpy/Clarabel LP is checked against it in test_convex.py) or, for a curved charger, with the
-exact lazy rule and a numerical integral of the charging time.
+edge energies itself from the formula of planner/energy.py (tests/planner/reference.py) and
+finishes each candidate walk with the fixed-walk LP (scipy/HiGHS in this inner loop; the
+library's cvxpy/Clarabel LP is checked against it in test_convex.py) or, for a curved charger,
+with the exact lazy rule and a numerical integral of the charging time.
 """
 
 from __future__ import annotations
@@ -66,7 +66,8 @@ def _close(a, b, scale):
 
 
 def test_case_mix(cases):
-    """The seeded set covers the situations the issue asks for."""
+    """The seeded set covers unreachable and short-of-energy cases, charging stops, curved
+    chargers, regeneration and networks of up to 8 nodes."""
     feas = [r for _, _, _, r in cases if r.feasible]
     stops = [r for r in feas if r.best.stops()]
     curved = [
@@ -307,7 +308,8 @@ def test_flow_lp_converges_with_finer_grid(cases):
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(seed=st.integers(0, 2**32 - 1))
 def test_answer_replays_independently(seed):
-    """Any answer's path, stops and SoCs replay exactly under the Semantics, above the reserve."""
+    """Any answer's path, stops and SoCs replay exactly under the planner's semantics (the
+    module docstring of planner/search.py), above the reserve."""
     import planner
 
     q = random_query(np.random.default_rng(seed))
