@@ -29,6 +29,7 @@ from __future__ import annotations
 import json
 from collections.abc import Mapping
 from pathlib import Path
+from typing import Annotated
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
@@ -119,7 +120,7 @@ class Vehicle(_Frozen):
     name: str | None = Field(None, max_length=200, description="Label, for people")
     Km: float = Field(ge=0, le=1e3, description="Copper-loss coefficient [W/N^2]")
     Kv: float = Field(ge=0, le=1e4, description="Aerodynamic coefficient [N s^2/m^2]")
-    Kt: dict[str, float] = Field(
+    Kt: dict[str, Annotated[float, Field(ge=0, le=1e7)]] = Field(
         min_length=1,
         max_length=1000,
         description="Flat-ground rolling force of the unladen vehicle divided by drivetrain "
@@ -147,17 +148,14 @@ class Vehicle(_Frozen):
 
     @field_validator("Kt")
     @classmethod
-    def _kt_values(cls, value: dict[str, float]) -> dict[str, float]:
-        for terrain, force in value.items():
+    def _kt_labels(cls, value: dict[str, float]) -> dict[str, float]:
+        # Each force is bounded (0 to 1e7 N) by its type, so that an error is located at
+        # vehicle.Kt.<terrain>.
+        for terrain in value:
             if not terrain or len(terrain) > MAX_TERRAIN_NAME:
                 raise ValueError(
                     f"terrain labels must have 1 to {MAX_TERRAIN_NAME} characters, "
                     f"got {terrain[:40]!r}"
-                )
-            if not 0.0 <= force <= 1e7:
-                raise ValueError(
-                    f"Kt[{terrain!r}] must be a flat-ground force between 0 and 1e7 N, "
-                    f"got {force!r}"
                 )
         return value
 

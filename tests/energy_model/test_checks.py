@@ -104,11 +104,17 @@ def test_first_error_of_a_vehicle():
     err = _error(Vehicle, {**bad, "Kt": {"yard": float("nan")}})
     location, message = first_error(err, "vehicle")
     assert location == "vehicle.Kt.yard" and "finite" in message
-    # A validator's message comes without pydantic's "Value error, " prefix.
     err = _error(Vehicle, {**bad, "Kt": {"yard": -3.0}})
-    location, message = first_error(err, "vehicle")
-    assert location == "vehicle.Kt"
-    assert message.startswith("Kt['yard'] must be a flat-ground force between 0 and 1e7 N")
+    assert first_error(err, "vehicle") == (
+        "vehicle.Kt.yard",
+        "Input should be greater than or equal to 0",
+    )
+    # A validator's message comes without pydantic's "Value error, " prefix.
+    err = _error(Vehicle, {**bad, "Kt": {"": 3.0}})
+    assert first_error(err, "vehicle") == (
+        "vehicle.Kt",
+        "terrain labels must have 1 to 100 characters, got ''",
+    )
     err = _error(Battery, {"capacity_wh": 1000.0, "soc_initial": 0.5, "soc_min": 0.6,
                            "soc_max": 0.4})  # fmt: skip
     assert first_error(err, "battery") == (
