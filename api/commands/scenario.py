@@ -16,7 +16,8 @@ battery capacity, initial SoC, terrain coefficients, charger power and speed.
 
 `run` writes results.csv, results.json (one row per query and combination of swept values:
 feasibility, energy, drive/charge/total time, final SoC, charging stops) and PNG plots into
-the output directory. The schema is documented in the api.scenario module.
+the output directory. The file format is documented in the scenarios package (its module
+docstring); the example files are in scenarios/examples/.
 """
 
 
@@ -80,34 +81,25 @@ def _print_table(result, limit: int = 60) -> None:
 
 
 def run(args) -> int:
-    from api.scenario import load_scenario, run_scenario
+    from scenarios import load_scenario, run_scenario
 
     if args.action == "check":
         scenario = load_scenario(args.file)
-        summary = {
-            "scenario": scenario.name,
-            "queries": [q.name for q in scenario.queries],
-            "axes": {a.key: list(a.values) for a in scenario.axes},
-            "combinations": scenario.combinations,
-        }
         if args.json:
-            print(json.dumps(summary))
-        else:
-            print(f"{args.file}: ok: {scenario.name}")
-            print(f"  {len(scenario.queries)} queries, {scenario.combinations} plans")
-            for a in scenario.axes:
-                vals = ", ".join(f"{v:g}" for v in a.values)
-                only = f" (queries: {', '.join(sorted(a.queries))})" if a.queries else ""
-                print(f"  sweep {a.key}: {vals}{only}")
+            print(json.dumps(scenario.summary()))
+            return 0
+        print(f"{args.file}: ok: {scenario.name}")
+        print(f"  {len(scenario.queries)} queries, {scenario.combinations} plans")
+        for a in scenario.axes:
+            vals = ", ".join(f"{v:g}" for v in a.values)
+            only = f" (queries: {', '.join(sorted(a.queries))})" if a.queries else ""
+            print(f"  sweep {a.key}: {vals}{only}")
         return 0
 
     progress = not args.quiet and not args.json
     result = run_scenario(args.file, out_dir=args.out, progress=progress)
     if args.json:
         payload = result.to_json()
-        payload["rows"] = [
-            {k: v for k, v in r.items() if not k.startswith("_")} for r in result.rows
-        ]
         payload["files"] = {k: str(v) for k, v in result.files.items()}
         json.dump(payload, sys.stdout, allow_nan=False)
         sys.stdout.write("\n")

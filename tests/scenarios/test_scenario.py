@@ -8,9 +8,11 @@ import math
 from pathlib import Path
 
 import pytest
+from numpy.testing import assert_allclose
 
-from api.scenario import (
+from scenarios import (
     ScenarioError,
+    check_scenario,
     compute_scenario,
     load_scenario,
     locate_key,
@@ -246,6 +248,75 @@ def test_malformed_scenario_names_key_and_line(tmp_path, edit, line_needle, key,
     assert "\n" not in msg
 
 
+def test_vehicle_table_is_the_vehicle_fields():
+    """``[vehicle]`` is ``file`` plus the Vehicle's own fields; ``[battery]`` the Battery's."""
+    from energy_model.vehicle import Battery, Vehicle
+    from scenarios.schema import BatterySection, VehicleSection
+
+    assert set(VehicleSection.model_fields) == {"file", *Vehicle.model_fields}
+    assert set(BatterySection.model_fields) == set(Battery.model_fields)
+
+
+@pytest.mark.parametrize(
+    ("edit", "line_needle", "key", "message"),
+    [
+        pytest.param(
+            ("mass_kg = 2000.0", "mass_kg = 2e7"),
+            "mass_kg = 2e7",
+            "vehicle.mass_kg",
+            "less than or equal to 1000000",
+            id="mass-above-vehicle-bound",
+        ),
+        pytest.param(
+            ("soc_max = 0.95", "soc_max = 0.05"),
+            "[battery]",
+            "battery",
+            "soc_min must not exceed soc_max",
+            id="battery-window",
+        ),
+        pytest.param(
+            (
+                "soc_initial = [0.3, 0.9]\n",
+                "soc_initial = [0.3, 0.9]\ncruise_speed_mps = [5.0, 150.0]\n",
+            ),
+            "cruise_speed_mps = [5.0, 150.0]",
+            "sweep.cruise_speed_mps",
+            "value 150: vehicle.cruise_speed_mps: Input should be less than or equal to 100",
+            id="sweep-value-above-vehicle-bound",
+        ),
+    ],
+)
+def test_vehicle_bounds_are_the_vehicle_s(tmp_path, edit, line_needle, key, message):
+    old, new = edit
+    assert SCENARIO.count(old) == 1
+    text = SCENARIO.replace(old, new)
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(_write(tmp_path, text))
+    msg = str(info.value)
+    assert msg.startswith(f"scenario.toml:{_line_of(text, line_needle)}: {key}: "), msg
+    assert message in msg, msg
+
+
+def test_negative_kt_is_rejected_as_the_vehicle_rejects_it(tmp_path):
+    text = SCENARIO.replace("track = 900.0", "track = -900.0")
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(_write(tmp_path, text))
+    err = info.value
+    assert err.key in ("vehicle.Kt", "vehicle.Kt.track")
+    assert err.line in (_line_of(text, "[vehicle.Kt]"), _line_of(text, "track = -900.0"))
+    assert "-900" in str(err)
+
+
+def test_check_scenario_summary(tmp_path):
+    summary = check_scenario(_write(tmp_path, SCENARIO))
+    assert summary == {
+        "scenario": "test hill",
+        "queries": ["up", "down"],
+        "axes": {"payload_kg": [0.0, 500.0, 1000.0], "soc_initial": [0.3, 0.9]},
+        "combinations": 8,
+    }
+
+
 def test_missing_scenario_file(tmp_path):
     with pytest.raises(ScenarioError, match="scenario file not found"):
         load_scenario(tmp_path / "absent.toml")
@@ -269,9 +340,9 @@ def test_vehicle_file_with_overrides(tmp_path):
         + SCENARIO[end:]
     )
     s = load_scenario(_write(tmp_path, text))
-    assert s.vehicle["auxiliary_power_w"] == 123.0
-    assert s.vehicle["Kt"] == {"track": 950.0, "mud": 2000.0}
-    assert s.battery["capacity_wh"] == 10000.0  # [battery] overrides the vehicle's
+    assert s.vehicle.auxiliary_power_w == 123.0
+    assert s.vehicle.Kt == {"track": 950.0, "mud": 2000.0}
+    assert s.battery.capacity_wh == 10000.0  # [battery] overrides the vehicle's
 
 
 def test_combinations_are_the_product_per_query(tmp_path):
@@ -313,7 +384,7 @@ def test_small_scenario_rows_equal_direct_plans(hill_result):
     net = load_network(NETWORK)
     s = hill_result.scenario
     for row in hill_result.rows:
-        battery = dict(s.battery, soc_initial=row["soc_initial"])
+        battery = s.battery.model_copy(update={"soc_initial": row["soc_initial"]})
         q = {
             "vehicle": s.vehicle,
             "battery": battery,
@@ -354,7 +425,7 @@ def test_soc_profile_replays_the_answer(hill_result):
 
     net = load_network(NETWORK)
     s = hill_result.scenario
-    battery = dict(s.battery, soc_initial=0.3)
+    battery = s.battery.model_copy(update={"soc_initial": 0.3})
     q = {
         "vehicle": s.vehicle,
         "battery": battery,
@@ -366,8 +437,9 @@ def test_soc_profile_replays_the_answer(hill_result):
     ans = plan(q, network=net)
     assert ans.feasible and [c.node for c in ans.charging_stops] == ["A"]
     prof = soc_profile(net, s.vehicle, battery, 1000.0, ans)
-    assert prof["soc_final"] == pytest.approx(ans.soc_final, abs=1e-6)
-    assert min(prof["soc"]) >= battery["soc_min"] - 1e-9
+    assert_allclose(prof["soc_final"], ans.soc_final, rtol=1e-12)
+    assert_allclose(prof["energy_wh"], ans.energy_wh, rtol=1e-12)
+    assert min(prof["soc"]) >= battery.soc_min - 1e-9
     assert prof["distance_km"][-1] == pytest.approx(2.0)
     # the first edge's SoC drop against the tractive model written out by hand (Eq. 3.2 with
     # grade and payload): A -> B, 1 km at 8 %, 5 m/s, 3 t
@@ -379,7 +451,78 @@ def test_soc_profile_replays_the_answer(hill_result):
     e_wh = p_w * (L / v) / 3600.0
     # points: start, after charging at A, after A -> B
     soc = prof["soc"]
-    assert (soc[1] - soc[2]) * battery["capacity_wh"] == pytest.approx(e_wh, rel=1e-9)
+    assert (soc[1] - soc[2]) * battery.capacity_wh == pytest.approx(e_wh, rel=1e-9)
+
+
+def _assert_replay_equals_answers(result):
+    """The replayed SoC at the destination and energy of every feasible row are the planner's."""
+    n = 0
+    for r in result.rows:
+        if not r["feasible"] or len(r["path"]) < 2:
+            continue
+        network = result.networks[r["_network_key"]]
+        prof = soc_profile(network, r["_vehicle"], r["_battery"], r["payload_kg"], r["_answer"])
+        assert_allclose(prof["soc"][-1], r["soc_final"], rtol=1e-12, atol=1e-12)
+        assert_allclose(prof["soc_final"], r["soc_final"], rtol=1e-12, atol=1e-12)
+        assert_allclose(prof["energy_wh"], r["energy_wh"], rtol=1e-12, atol=1e-9)
+        assert_allclose(prof["distance_km"][-1] * 1000.0, r["distance_m"], rtol=1e-12)
+        assert len(prof["soc"]) == len(r["path"]) + r["n_charging_stops"]
+        n += 1
+    return n
+
+
+def test_replayed_soc_equals_the_planner_answer(hill_result):
+    assert _assert_replay_equals_answers(hill_result) == 8
+
+
+def test_replay_places_a_stop_at_the_matching_visit():
+    """A walk through the charger twice, charging on the second visit: the stop goes there,
+    also when both visits arrive within 2 % SoC of each other."""
+    from energy_model.vehicle import Battery, Vehicle
+    from planner import Answer, ChargingStop, load_network, simulate_walk
+    from planner.energy import edge_energy_wh, edge_time_s
+    from scenarios.replay import charge_curves, walk_edges
+
+    net = load_network(NETWORK)
+    vehicle = Vehicle(
+        Km=1e-4,
+        Kv=0.5,
+        Kt={"track": 900.0},
+        mass_kg=2000.0,
+        drivetrain_efficiency=0.9,
+        regen_efficiency=0.6,
+    )
+    battery = Battery(capacity_wh=100000.0, soc_initial=0.5, soc_min=0.1, soc_max=0.95)
+    path = ["A", "B", "A", "B", "C"]
+    edges = walk_edges(net, path)
+    e, tau = edge_energy_wh(net, vehicle), edge_time_s(net, vehicle)
+    chargers = charge_curves(net, battery.capacity_wh)
+    C = battery.capacity_wh
+    sim = simulate_walk(net, e, tau, chargers, battery, edges, {2: 0.9 * C})
+    ((pos, _node, arrival, departure, duration),) = sim["stops"]
+    assert pos == 2 and abs(arrival / C - battery.soc_initial) < 0.02
+    answer = Answer(
+        feasible=True,
+        path=path,
+        charging_stops=[
+            ChargingStop(
+                node="A",
+                energy_wh=departure - arrival,
+                duration_s=duration,
+                soc_arrival=arrival / C,
+                soc_departure=departure / C,
+            )
+        ],
+        energy_wh=sim["energy_wh"],
+        soc_final=sim["s_end"] / C,
+    )
+    prof = soc_profile(net, vehicle, battery, 0.0, answer)
+    assert_allclose(prof["soc_final"], answer.soc_final, rtol=1e-12)
+    assert_allclose(prof["energy_wh"], answer.energy_wh, rtol=1e-12)
+    # start, A -> B, B -> A, charge at A, A -> B, B -> C
+    assert_allclose(prof["distance_km"], [0.0, 1.0, 2.0, 2.0, 3.0, 4.0])
+    assert_allclose(prof["soc"][3], 0.9)
+    assert prof["soc"][1] < battery.soc_initial
 
 
 # ---------------------------------------------------------------------------- bundled scenarios
@@ -471,6 +614,13 @@ def test_farm_scenario(farm):
     )
     e = [r["energy_wh"] for r in feed]
     assert all(b > a for a, b in zip(e, e[1:], strict=False)), e
+
+
+@pytest.mark.parametrize("name", ["mine", "farm", "grid"])
+def test_bundled_replays_equal_the_planner_answers(request, name):
+    result = request.getfixturevalue(name)
+    assert _assert_replay_equals_answers(result) > 0
+    assert any(r["n_charging_stops"] for r in result.rows if r["feasible"])
 
 
 def test_grid_scenario(grid):
