@@ -105,8 +105,8 @@ def local_projection(lat: np.ndarray, lon: np.ndarray):
     return Transformer.from_crs("EPSG:4326", crs, always_xy=True)
 
 
-# The former private name, still imported by planner/observations.py and
-# tests/planner/test_observations.py; new code uses local_projection.
+# The former private name, for planner/observations.py until it imports local_projection;
+# new code uses local_projection.
 _local_projection = local_projection
 
 

@@ -761,6 +761,6 @@ def test_planner_imports_are_acyclic():
 
 def test_no_private_name_imported_from_another_planner_module():
     _, private = _planner_imports()
-    # planner/observations.py still imports the old name, kept as an alias in planner/network.py
-    # until that module switches to local_projection
+    # planner/observations.py may still import the old name, kept as an alias in
+    # planner/network.py until that module imports local_projection
     assert set(private) <= {("observations.py", "_local_projection")}
