@@ -167,7 +167,7 @@ class Scenario:
     axes : list of SweepAxis
     soc_query : str
         The query drawn in the SoC-along-route plot.
-    source : ScenarioText
+    source : ScenarioText or None
         The file's text, to locate errors found while running.
     """
 
@@ -181,7 +181,7 @@ class Scenario:
     queries: list[ScenarioQuery]
     axes: list[SweepAxis]
     soc_query: str
-    source: ScenarioText = field(repr=False, default=None)
+    source: ScenarioText | None = field(repr=False, default=None)
 
     @property
     def combinations(self) -> int:

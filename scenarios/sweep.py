@@ -19,6 +19,7 @@ from planner.errors import PlannerError
 from planner.network import load_network
 from planner.search import plan
 
+from .errors import ScenarioText
 from .loading import Scenario, load_scenario
 from .output import write_results
 
@@ -174,7 +175,7 @@ def compute_scenario(scenario: Scenario, progress: bool = True) -> ScenarioResul
         A network cannot be loaded or a query is malformed under some swept values (the
         message names the file, line and key).
     """
-    src = scenario.source
+    src = scenario.source or ScenarioText(scenario.path, "")
     networks: dict[tuple, object] = {}
     net_keys = [a.key for a in scenario.axes if a.kind == "network"]
     extra_cols = [a.key for a in scenario.axes if a.key not in RESULT_COLUMNS]
