@@ -67,7 +67,7 @@ def main(argv=None) -> int:
         print(f"grid generator not found: {args.grid_script}", file=sys.stderr)
         return 2
 
-    from planner import _kernels, _kernels_search, load_network, plan
+    from planner import load_network, plan, warm_up
 
     gen = _load_generator(args.grid_script)
     t0 = time.perf_counter()
@@ -101,8 +101,7 @@ def main(argv=None) -> int:
 
     # warm-up: compile / load cached kernels, fill the per-network energy cache
     tw = time.perf_counter()
-    _kernels.warm_up()
-    _kernels_search.warm_up()
+    warm_up()
     for kind in kinds:
         for o, d in pairs[:3]:
             plan(query(kind, o, d), network=net)

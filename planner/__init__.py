@@ -26,6 +26,8 @@ _EXPORTS = {
     "Network": "network",
     "plan": "search",
     "simulate_walk": "search",
+    "charger_table": "search",
+    "warm_up": "search",
     "edge_energy_wh": "energy",
     "edge_time_s": "energy",
     "charge_time_s": "energy",

@@ -133,7 +133,21 @@ def _parse_query(query, network) -> Query:
     return q
 
 
-def _charger_table(net: Network, capacity_wh: float) -> list:
+def charger_table(net: Network, capacity_wh: float) -> list:
+    """The charging curve of every node, None where there is no charger (cached per capacity).
+
+    Parameters
+    ----------
+    net : Network
+        The loaded network.
+    capacity_wh : float
+        Battery capacity [Wh] (curves are given against SoC fractions).
+
+    Returns
+    -------
+    list of planner.energy.ChargeCurve or None
+        In node order, as :func:`simulate_walk` takes them.
+    """
     key = ("chargers", capacity_wh)
     cache = net.cache()
     if key not in cache:
@@ -991,7 +1005,7 @@ def plan(query, network=None, *, observations=None, engine: str = "compiled") ->
         e = np.array(e, dtype=np.float64, order="C")
         e.setflags(write=False)
     tau = edge_time_s(net, q.vehicle)
-    chargers = _charger_table(net, battery.capacity_wh)
+    chargers = charger_table(net, battery.capacity_wh)
     C = battery.capacity_wh
     s0, smin = battery.soc_initial * C, battery.soc_min * C
     if s0 < smin:
@@ -1145,3 +1159,15 @@ def _infeasible_energy(net, e, chargers, battery, o, d, why) -> Answer:
     if why:
         msg = f"not enough energy: {why}; " + msg[len("not enough energy: ") :]
     return Answer(feasible=False, unreachable=False, extra_start_energy_wh=extra, reason=msg)
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) every compiled kernel of the planner.
+
+    The first search of a process otherwise pays the compilation; a service calls this
+    once at start-up, before it answers.
+    """
+    from . import _kernels, _kernels_search
+
+    _kernels.warm_up()
+    _kernels_search.warm_up()

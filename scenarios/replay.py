@@ -16,35 +16,14 @@ the stop is placed at the visit whose arrival SoC is the stop's ``soc_arrival``.
 from __future__ import annotations
 
 from energy_model.vehicle import parse_battery, parse_vehicle
-from planner.energy import ChargeCurve, edge_energy_wh, edge_time_s
+from planner.energy import edge_energy_wh, edge_time_s
 from planner.network import load_network
-from planner.search import simulate_walk
+from planner.search import charger_table, simulate_walk
 
-__all__ = ["charge_curves", "walk_edges", "replay_answer", "soc_profile"]
+__all__ = ["walk_edges", "replay_answer", "soc_profile"]
 
 ARRIVAL_TOLERANCE = 1e-9
 """Largest difference of the replayed and the answer's arrival SoC at a stop [-]."""
-
-
-def charge_curves(network, capacity_wh: float) -> list:
-    """The charging curve of every node (None where there is no charger).
-
-    Parameters
-    ----------
-    network : planner.Network
-        The loaded network.
-    capacity_wh : float
-        Battery capacity [Wh] (curves are given against SoC fractions).
-
-    Returns
-    -------
-    list of planner.energy.ChargeCurve or None
-        In node order, as :func:`planner.simulate_walk` takes them.
-    """
-    table: list = [None] * network.n_nodes
-    for c in network.chargers.values():
-        table[network.node_index[c.node]] = ChargeCurve(c.power_w, c.curve, capacity_wh)
-    return table
 
 
 def walk_edges(network, path) -> list[int]:
@@ -136,7 +115,7 @@ def replay_answer(network, vehicle, battery, payload_kg: float, answer) -> dict:
     edges = walk_edges(net, path)
     energy = edge_energy_wh(net, vehicle, payload_kg)
     time_s = edge_time_s(net, vehicle)
-    chargers = charge_curves(net, battery.capacity_wh)
+    chargers = charger_table(net, battery.capacity_wh)
     stops = list(answer.charging_stops or [])
     positions = _stop_positions(net, energy, time_s, chargers, battery, edges, path, stops)
     sim = simulate_walk(net, energy, time_s, chargers, battery, edges, positions)

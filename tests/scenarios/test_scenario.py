@@ -479,9 +479,9 @@ def test_replay_places_a_stop_at_the_matching_visit():
     """A walk through the charger twice, charging on the second visit: the stop goes there,
     also when both visits arrive within 2 % SoC of each other."""
     from energy_model.vehicle import Battery, Vehicle
-    from planner import Answer, ChargingStop, load_network, simulate_walk
+    from planner import Answer, ChargingStop, charger_table, load_network, simulate_walk
     from planner.energy import edge_energy_wh, edge_time_s
-    from scenarios.replay import charge_curves, walk_edges
+    from scenarios.replay import walk_edges
 
     net = load_network(NETWORK)
     vehicle = Vehicle(
@@ -496,7 +496,7 @@ def test_replay_places_a_stop_at_the_matching_visit():
     path = ["A", "B", "A", "B", "C"]
     edges = walk_edges(net, path)
     e, tau = edge_energy_wh(net, vehicle), edge_time_s(net, vehicle)
-    chargers = charge_curves(net, battery.capacity_wh)
+    chargers = charger_table(net, battery.capacity_wh)
     C = battery.capacity_wh
     sim = simulate_walk(net, e, tau, chargers, battery, edges, {2: 0.9 * C})
     ((pos, _node, arrival, departure, duration),) = sim["stops"]
