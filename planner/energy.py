@@ -151,6 +151,19 @@ class ChargeCurve:
         Power curve, power non-increasing in soc.
     capacity_wh : float
         Battery capacity [Wh], to turn soc fractions into Wh.
+
+    Attributes
+    ----------
+    constant : bool
+        True for a constant-power charger (no curve).
+    breakpoints_wh : numpy.ndarray
+        Stored energies of the curve's breakpoints, ``min(power_w, curve)`` included [Wh].
+    breakpoint_power_w : numpy.ndarray
+        Charging power at each breakpoint [W].
+    breakpoint_time_s : numpy.ndarray
+        Cumulative charging time from empty to each breakpoint, ``phi`` (curves only) [s].
+    p_max, p_min : float
+        Highest and lowest charging power [W].
     """
 
     def __init__(self, power_w: float, curve, capacity_wh: float):
@@ -158,8 +171,8 @@ class ChargeCurve:
         self.capacity_wh = float(capacity_wh)
         if curve is None:
             self.constant = True
-            self.s = np.array([0.0])
-            self.p = np.array([self.power_w])
+            self.breakpoints_wh = np.array([0.0])
+            self.breakpoint_power_w = np.array([self.power_w])
         else:
             self.constant = False
             pts = sorted((float(a) * self.capacity_wh, float(b)) for a, b in curve)
@@ -173,18 +186,25 @@ class ChargeCurve:
                     pp.append(cap)
                 ss.append(s1)
                 pp.append(min(p1, cap))
-            self.s = np.array(ss)
-            self.p = np.array(pp)
+            self.breakpoints_wh = np.array(ss)
+            self.breakpoint_power_w = np.array(pp)
             # cumulative phi at breakpoints, phi(s[0]) = s[0]*3600/p[0]
-            phi = [self.s[0] * 3600.0 / self.p[0]]
-            for k in range(1, len(self.s)):
-                phi.append(phi[-1] + self._seg(k - 1, self.s[k - 1], self.s[k]))
-            self.phi_k = np.array(phi)
-        self.p_max = float(self.p.max()) if not self.constant else self.power_w
-        self.p_min = float(self.p.min()) if not self.constant else self.power_w
+            phi = [self.breakpoints_wh[0] * 3600.0 / self.breakpoint_power_w[0]]
+            for k in range(1, len(self.breakpoints_wh)):
+                phi.append(
+                    phi[-1] + self._seg(k - 1, self.breakpoints_wh[k - 1], self.breakpoints_wh[k])
+                )
+            self.breakpoint_time_s = np.array(phi)
+        self.p_max = float(self.breakpoint_power_w.max()) if not self.constant else self.power_w
+        self.p_min = float(self.breakpoint_power_w.min()) if not self.constant else self.power_w
 
     def _seg(self, k, a, b):
-        s0, s1, p0, p1 = self.s[k], self.s[k + 1], self.p[k], self.p[k + 1]
+        s0, s1, p0, p1 = (
+            self.breakpoints_wh[k],
+            self.breakpoints_wh[k + 1],
+            self.breakpoint_power_w[k],
+            self.breakpoint_power_w[k + 1],
+        )
         slope = (p1 - p0) / (s1 - s0)
         pa = p0 + slope * (a - s0)
         if abs(slope) * (b - a) < 1e-12 * pa:
@@ -196,19 +216,21 @@ class ChargeCurve:
         """Charging power at SoC ``s_wh`` [W]."""
         if self.constant:
             return self.power_w
-        return float(np.interp(s_wh, self.s, self.p))
+        return float(np.interp(s_wh, self.breakpoints_wh, self.breakpoint_power_w))
 
     def phi(self, s_wh: float) -> float:
         """Cumulative charging time to SoC ``s_wh`` from empty [s]."""
         if self.constant:
             return s_wh * 3600.0 / self.power_w
-        s = self.s
+        s = self.breakpoints_wh
         if s_wh <= s[0]:
-            return s_wh * 3600.0 / self.p[0]
+            return s_wh * 3600.0 / self.breakpoint_power_w[0]
         if s_wh >= s[-1]:
-            return self.phi_k[-1] + (s_wh - s[-1]) * 3600.0 / self.p[-1]
+            return (
+                self.breakpoint_time_s[-1] + (s_wh - s[-1]) * 3600.0 / self.breakpoint_power_w[-1]
+            )
         k = int(np.searchsorted(s, s_wh, side="right") - 1)
-        return self.phi_k[k] + self._seg(k, s[k], s_wh)
+        return self.breakpoint_time_s[k] + self._seg(k, s[k], s_wh)
 
     def time(self, s_from_wh: float, s_to_wh: float) -> float:
         """Time to charge from ``s_from_wh`` to ``s_to_wh`` [s] (0 if ``s_to <= s_from``)."""

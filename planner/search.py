@@ -172,9 +172,9 @@ def _charger_arrays(net: Network, chargers: list, capacity_wh: float):
             const.append(cc.constant)
             pw.append(cc.power_w)
             if not cc.constant:
-                ss.extend(cc.s)
-                pp.extend(cc.p)
-                phi.extend(cc.phi_k)
+                ss.extend(cc.breakpoints_wh)
+                pp.extend(cc.breakpoint_power_w)
+                phi.extend(cc.breakpoint_time_s)
             ptr.append(len(ss))
         cache[key] = (
             node_cid,
