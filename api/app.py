@@ -1581,7 +1581,7 @@ async def _estimate_from_form(request: Request, service: _Service):
     data = await upload.read()
 
     def parse():
-        from energy_model.readers import read_trace
+        from energy_model.io import read_trace
 
         try:
             return read_trace(data, format=fmt)

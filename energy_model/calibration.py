@@ -86,8 +86,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .io.motives import LabTest
 from .power import battery_power
-from .readers import LabTest
 from .trace import Trace
 from .vehicle import Vehicle
 
@@ -201,7 +201,7 @@ class CalibrationResult:
         With ``speed_source="can"``: ``sum on-board distance / sum GNSS distance`` over the
         road trips with positions (None without any), the factor that maps GNSS speeds onto
         the speed scale the parameters refer to
-        (:func:`energy_model.trip_energy.rescale_kinematics`) [-].
+        (:func:`energy_model.kinematics.rescale_kinematics`) [-].
     """
 
     vehicle: Vehicle
@@ -261,7 +261,7 @@ def calibration_samples(
         or a dynamometer test (flat, speed from the dynamometer).
     speed_source : str
         ``"can"``: on-board speed, acceleration by central differences, grade from elevation
-        over the integrated distance. ``"gnss"``: :func:`energy_model.trip_energy.gnss_kinematics`
+        over the integrated distance. ``"gnss"``: :func:`energy_model.kinematics.gnss_kinematics`
         with ``gnss_options`` (without an ``acceleration_Q`` or
         ``target_acceleration_variance`` there, the target is
         ``GNSS_ACCELERATION_STD_MPS2**2``: see the module docstring on errors in variables).
@@ -275,13 +275,14 @@ def calibration_samples(
     -------
     speed_mps, acceleration_mps2, slope_rad, power_w, step_s : numpy.ndarray
     """
-    from .trip_energy import _steps, can_kinematics, gnss_kinematics
+    from .kinematics import can_kinematics, gnss_kinematics
+    from .trip_energy import sample_intervals
 
     if isinstance(unit, LabTest):
         t = np.asarray(unit.time_s, dtype=float)
         v = np.asarray(unit.speed_mps, dtype=float)
         a = np.gradient(v, t) if v.size > 1 else np.zeros_like(v)
-        return v, a, np.zeros_like(v), np.asarray(unit.power_w, dtype=float), _steps(t)
+        return v, a, np.zeros_like(v), np.asarray(unit.power_w, dtype=float), sample_intervals(t)
     if not isinstance(unit, Trace):
         raise ValueError(
             f"calibration data must be Trace or LabTest objects, got {type(unit).__name__}"
@@ -305,13 +306,14 @@ def calibration_samples(
         kin.acceleration_mps2,
         kin.slope_rad,
         np.asarray(unit.channels["power_w"], dtype=float),
-        _steps(unit.time_s),
+        sample_intervals(unit.time_s),
     )
 
 
 def _gnss_speed_scale(units) -> float | None:
     """``sum on-board distance / sum GNSS distance`` over the road trips that have both."""
-    from .trip_energy import gnss_distance_m, sample_intervals
+    from .kinematics import gnss_distance_m
+    from .trip_energy import sample_intervals
 
     can = gnss = 0.0
     for unit in units:
@@ -361,7 +363,7 @@ def calibrate(
     grade_window_m : float
         Elevation smoothing length [m].
     gnss_options : dict, optional
-        Options of :func:`energy_model.trip_energy.gnss_kinematics` for ``"gnss"``.
+        Options of :func:`energy_model.kinematics.gnss_kinematics` for ``"gnss"``.
     cruise_speed_mps : float or None
         Planner cruise speed stored in the vehicle [m/s].
     initial : dict, optional

@@ -144,9 +144,9 @@ def power_from_positions(
 
     - ``"proposed"``: queue size ``Q``, or Algorithm 1 on ``sigma_x`` when ``Q`` is None.
     - ``"two_point"``: the thesis baseline, ``Q = 1`` (a given ``Q`` other than 1 is an error).
-    - ``"unbiased"``: as proposed, with the Hermite-corrected power (method.md section 2) for
-      the speed-estimate std ``sigma_v = sigma_x*sqrt(Phi^T Phi)/dt``; needs ``sigma_x`` and
-      1-D positions.
+    - ``"unbiased"``: as proposed, with the Hermite-corrected power
+      (:func:`energy_model.statistics.unbiased_power`) for the speed-estimate std
+      ``sigma_v = sigma_x*sqrt(Phi^T Phi)/dt``; needs ``sigma_x`` and 1-D positions.
 
     A 1-D series is distance along the direction of travel; if it decreases overall
     (an arbitrary sign from a principal-component projection) it is flipped, so the speed is

@@ -1,6 +1,6 @@
 """GNSS preprocessing: local East-North-Up coordinates, trimming, resampling, principal axis.
 
-The experimental pipeline of the thesis (chapter 4.4, method.md section 5):
+The experimental pipeline of the thesis (chapter 4.4):
 
 1. drop the acceleration and deceleration stages (:func:`trim_stages`),
 2. geodetic latitude/longitude/height -> local ENU with the first fix as origin
@@ -183,7 +183,7 @@ def enu_to_geodetic(east_m, north_m, up_m=None, *, origin):
 
 
 def trim_stages(reference_speed_mps, threshold_mps=0.4) -> slice:
-    """Drop the acceleration and deceleration stages of a trial (method.md section 5.1).
+    """Drop the acceleration and deceleration stages of a trial (thesis chapter 4.4, step 1).
 
     The first and the last segments where the reference speed is below the threshold are
     discarded; what lies between the first and the last sample at or above the threshold is
@@ -318,7 +318,7 @@ def principal_direction(positions) -> np.ndarray:
 
 
 def project_principal(positions) -> np.ndarray:
-    """Projection onto the first principal component (method.md section 5.4).
+    """Projection onto the first principal component (thesis chapter 4.4, step 4).
 
     ``s_k = (x_k - x_0) . u`` with ``u`` from :func:`principal_direction`, so the motion is
     positive and the first sample is 0.

@@ -2,7 +2,7 @@
 
 Shared ``Km`` and ``Kv`` and one ``Kt`` per terrain are fitted by non-linear least squares
 (``scipy.optimize.least_squares``, bounds ``Km, Kv >= 0``) to the (mean speed, mean power) of
-each trial, Eq. 3.2 (method.md section 5, step 6)::
+each trial, Eq. 3.2 (thesis chapter 4)::
 
     r_i = (P(v_i; Km, Kv, Kt[terrain_i]) - p_i) / w_i
 

@@ -49,7 +49,7 @@ itself by cubic least-squares fits over ``Q + 2`` samples, minus the fits' own n
 Limits (measured on the GSDC phone drives, 1 Hz): the phone error is correlated over about a
 second (differences negatively correlated at lags 1-2), which the white + random-walk model
 reads as a random walk; it then over-predicts the noise of long queues several-fold, which
-pushes the MSE choice towards longer queues than the best (see :mod:`energy_model.gsdc` for
+pushes the MSE choice towards longer queues than the best (see :mod:`energy_model.studies.gsdc` for
 the figures, and for the model-error term, which decides there).
 
 Where an independent speed measurement exists (receiver Doppler speed over ground, an

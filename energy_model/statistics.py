@@ -1,6 +1,6 @@
 """Bias and variance of the instantaneous power estimate, and an unbiased estimator.
 
-Thesis Eq. 3.3-3.5; method.md section 2. The speed estimate is ``vh = v + g`` with
+Thesis Eq. 3.3-3.5. The speed estimate is ``vh = v + g`` with
 ``g ~ N(0, s^2)``. Expanding Eq. 3.2 and using the Gaussian moments ``E[g^p] = s^p (p-1)!!``
 (even ``p``, zero for odd ``p``) gives closed forms for the bias and the variance of
 ``P(vh)``; the variance has an ``s^8`` term the thesis omits.
@@ -106,7 +106,8 @@ def power_bias(model, speed, sigma_v):
 def power_variance(model, speed, sigma_v):
     """Variance of the power estimate for a Gaussian speed error (Eq. 3.5, with the s^8 term).
 
-    ``Var[P(v + g)] = c1*s^2 + c2*s^4 + c3*s^6 + c4*s^8`` with (method.md section 2)::
+    ``Var[P(v + g)] = c1*s^2 + c2*s^4 + c3*s^6 + c4*s^8`` with (the thesis prints the first
+    three terms; tests/energy_model/test_statistics.py checks all four by Monte Carlo)::
 
         c1 = (4*Km*Kv^2*v^3 + 3*Kv*v^2 + 4*Km*Kv*Kt*v + Kt)^2        (= P'(v)^2)
         c2 = 2*Kv*(84*Km^2*Kv^3*v^4 + 72*Km^2*Kv^2*Kt*v^2 + 4*Km^2*Kv*Kt^2
@@ -161,8 +162,8 @@ def unbiased_power(model, speed_estimate, sigma_v):
 
     Each power of the estimate ``vh`` in Eq. 3.2 is replaced by its Hermite correction,
     ``v^2 -> vh^2 - s^2``, ``v^3 -> vh^3 - 3*s^2*vh``, ``v^4 -> vh^4 - 6*s^2*vh^2 + 3*s^4``,
-    so that ``E[unbiased_power(vh)] = P(v)`` exactly when ``vh ~ N(v, s^2)`` (method.md
-    section 2)::
+    so that ``E[unbiased_power(vh)] = P(v)`` exactly when ``vh ~ N(v, s^2)`` (not in the
+    thesis; tests/energy_model/test_statistics.py checks the mean by Monte Carlo)::
 
         P_u = Km*Kv^2*(vh^4 - 6 s^2 vh^2 + 3 s^4) + 2*Km*Kv*Kt*(vh^2 - s^2) + Km*Kt^2
               + Kv*(vh^3 - 3 s^2 vh) + Kt*vh

@@ -1,6 +1,6 @@
 """Velocity from a queue of position samples: the optimal weighted backward difference.
 
-Thesis Eq. 3.6-3.38 and Algorithm 1; method.md sections 3-4.
+Thesis Eq. 3.6-3.38 and Algorithm 1.
 
 The queue ``X = [x_k, x_{k-1}, ..., x_{k-Q}]`` holds the newest ``Q+1`` positions, newest first,
 sampled every ``dt``. The estimate is ``vh = Phi^T X / dt`` with ``Phi = D_Q^T alpha``, where
@@ -507,7 +507,8 @@ def velocity_series_times(
 
     For sample ``i >= Q`` the slope of the straight line fitted to ``(t_j, x_j)``,
     ``j = i-Q..i``: ``sum_j (t_j - tbar)(x_j - xbar) / sum_j (t_j - tbar)^2``. On uniform times
-    this equals :func:`velocity_series` (Phi is that slope, method.md section 3). Early samples
+    this equals :func:`velocity_series` (Phi of Eq. 3.37 is that slope,
+    :func:`least_squares_slope_weights`). Early samples
     are handled as there: sample ``i < Q`` uses samples ``0..i``, sample 0 the value of
     sample 1. Vectorised over windows, processed in blocks of ``chunk_size`` windows to bound
     memory (by default about 4 million window elements, some 32 MB, per block); times are

@@ -23,7 +23,7 @@ any observation.
 with the network's own projection, matched to directed edges by a small Viterbi search (nearest
 edges, continuity along the network, monotone progress along an edge, which also fixes the
 direction of travel), and the energy of each complete traversal is the integral of the battery
-power estimated from the positions by :func:`energy_model.trip_energy.gnss_kinematics` (optimal
+power estimated from the positions by :func:`energy_model.kinematics.gnss_kinematics` (optimal
 velocity weights, acceleration filter, grade) and the extended model
 (:func:`energy_model.power.battery_power`) with the matched edge's terrain.
 """
@@ -236,9 +236,9 @@ def _trace_local_xy(network, trace):
         raise ValueError(
             "network: nodes need lat_deg/lon_deg to place a GNSS trace (local x_m/y_m only)"
         )
-    from .network import _local_projection
+    from .network import local_projection
 
-    tr = _local_projection(np.asarray(lat, float), np.asarray(lon, float))
+    tr = local_projection(np.asarray(lat, float), np.asarray(lon, float))
     x, y = tr.transform(trace.lon_deg, trace.lat_deg)
     return np.asarray(x, float), np.asarray(y, float)
 
@@ -388,9 +388,14 @@ def observations_from_trace(
         "n_samples"}`` per traversal, in driving order; feed them to
         :meth:`ObservationStore.record_many`.
     """
+    from energy_model.kinematics import (
+        along_track,
+        along_track_kinematics,
+        project_trace,
+        velocity_queue,
+    )
     from energy_model.power import battery_power
     from energy_model.trace import Trace
-    from energy_model.trip_energy import gnss_kinematics
     from energy_model.vehicle import UnknownTerrainError, VehicleError, parse_vehicle
 
     if not isinstance(trace, Trace):
@@ -415,15 +420,17 @@ def observations_from_trace(
     network = load_network(network)
     px, py = _trace_local_xy(network, trace)
     edge, frac, L = _match(network, px, py, sigma, dmax, n_candidates=8)
+    # One pass of the GNSS pipeline: the trace is projected and placed on its grid once, the
+    # velocity queue chosen on that grid, and the kinematics run with both queues given.
+    along = along_track(project_trace(trace))
     try:
-        kin = gnss_kinematics(trace, Q=Q, target_velocity_variance=target_velocity_variance)
+        q, _ = velocity_queue(along, Q=Q, target_velocity_variance=target_velocity_variance)
     except ValueError:
         if Q is not None:
             raise
-        kin = gnss_kinematics(trace, Q=min(10, len(trace) - 2))
-    qa = min(max(kin.Q, acceleration_Q), len(trace) - 2)
-    if qa != kin.acceleration_Q:
-        kin = gnss_kinematics(trace, Q=kin.Q, acceleration_Q=qa)
+        q, _ = velocity_queue(along, Q=min(10, len(trace) - 2))
+    qa = min(max(q, acceleration_Q), len(trace) - 2)
+    kin = along_track_kinematics(along, Q=q, acceleration_Q=qa)
     t = trace.time_s
     terr = np.asarray(network.terrain_names)[np.asarray(network.terrain_code)]
     if trace.elevation_m is not None:

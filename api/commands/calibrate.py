@@ -52,8 +52,8 @@ def add_arguments(parser) -> None:
 
 def run(args) -> int:
     from energy_model.calibration import calibrate
-    from energy_model.readers import list_motives_trips, read_motives_trip
-    from energy_model.validation import _lab_tests
+    from energy_model.io.motives import list_motives_trips, read_motives_trip
+    from energy_model.io.motives import read_lab_tests as _lab_tests
 
     if not args.motives:
         raise ValueError("--motives DIR is required (or set EVPLAN_MOTIVES)")

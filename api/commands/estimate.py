@@ -110,7 +110,7 @@ def load_vehicle(path, terrain=None):
 def run(args) -> int:
     import math
 
-    from energy_model.readers import read_trace
+    from energy_model.io import read_trace
     from energy_model.trip_energy import MOTIVES_SETTINGS, estimate_trip_energy
 
     if args.Q is not None and args.Q < 1:

@@ -39,7 +39,7 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    from energy_model.reproduce import run_reproduction
+    from energy_model.studies.reproduce import run_reproduction
 
     if args.trials < 1:
         raise ValueError(f"--trials must be a positive integer, got {args.trials}")

@@ -73,8 +73,8 @@ def _progress(msg: str) -> None:
 
 
 def _run_motives(args, d: Path) -> int:
-    from energy_model.readers import list_motives_trips
-    from energy_model.validation import plot_validation, validate_motives
+    from energy_model.io.motives import list_motives_trips
+    from energy_model.studies.validation import plot_validation, validate_motives
 
     if args.trips is not None and args.trips < args.folds:
         raise ValueError(f"--trips {args.trips} is fewer than --folds {args.folds}")
@@ -123,7 +123,7 @@ def _run_motives(args, d: Path) -> int:
 
 
 def _run_model_study(args, d: Path, ids) -> int:
-    from energy_model.model_study import run_model_study
+    from energy_model.studies.model_study import run_model_study
 
     result = run_model_study(
         d,
@@ -160,11 +160,11 @@ def _run_model_study(args, d: Path, ids) -> int:
 
 def _run_gsdc(args, d: Path) -> int:
     try:
-        from energy_model.gsdc import run_gsdc_check
+        from energy_model.studies.gsdc import run_gsdc_check
     except ImportError:
         print(
             "evplan validate: error: the GSDC check is unavailable in this installation "
-            "(energy_model.gsdc.run_gsdc_check not found)",
+            "(energy_model.studies.gsdc.run_gsdc_check not found)",
             file=sys.stderr,
         )
         return 2

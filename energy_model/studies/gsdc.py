@@ -1,12 +1,12 @@
 """Speed error of GNSS velocity estimators on the GSDC phone drives, against the SPAN reference.
 
 Data: ``gsdc/<drive>/<phone>_chipset.nmea.gz`` (phone chipset fixes, 1 Hz) and
-``gsdc/<drive>/SPAN_<phone>_10Hz.nmea.gz`` (NovAtel SPAN reference, 10 Hz), as described in
-the data README ("Phone fixes against the SPAN reference").
+``gsdc/<drive>/SPAN_<phone>_10Hz.nmea.gz`` (NovAtel SPAN reference, 10 Hz), paired by
+:func:`list_gsdc_pairs`.
 
 Method
 ------
-1. Both logs are read with :func:`energy_model.readers.read_nmea` (positions from GGA, UTC
+1. Both logs are read with :func:`energy_model.io.nmea.read_nmea` (positions from GGA, UTC
    from GGA with the RMC date; the SPAN RMC checksums are wrong and ignored). Phone and
    reference positions go to one local East-North plane (:func:`energy_model.gnss.
    geodetic_to_enu`, origin the first phone fix, heights ignored: horizontal speed only).
@@ -39,8 +39,8 @@ Method
      MSE-optimal Q, from the phone log alone and without a noise model;
    * ``phone_rmc_speed``: the phone's own RMC speed over ground (Doppler), for context.
 
-4. **Time alignment.** Times are UTC from the logs (the README finds the phone stamps within
-   0.1 s of the reference, 0.17 s for the MTV-2 Pixel 4 XL; no shift is applied). Each
+4. **Time alignment.** Times are UTC from the logs (the phone stamps lie within 0.1 s of
+   the reference, 0.17 s for the MTV-2 Pixel 4 XL; no shift is applied). Each
    estimate is compared with the reference speed *at the time the estimate refers to*: the
    queue of ``velocity_series`` is a least-squares slope over samples ``i-Q..i`` and refers to
    the queue centre ``t_i - Q dt / 2`` (a lag of Q/2 samples; the two-point difference at
@@ -148,7 +148,7 @@ def list_gsdc_pairs(data_dir) -> list[tuple[str, str, Path, Path]]:
 
 @functools.lru_cache(maxsize=16)
 def _read_log(path: str, mtime_ns: int, size: int):
-    from .readers import read_nmea
+    from ..io.nmea import read_nmea
 
     return read_nmea(path)
 
@@ -211,9 +211,9 @@ def _study_pair(
 ):
     from scipy.signal import savgol_filter
 
-    from .gnss import geodetic_to_enu, ground_speed
-    from .noise import auto_queue_size, reference_queue_size
-    from .velocity import two_point_velocity, velocity_series
+    from ..gnss import geodetic_to_enu, ground_speed
+    from ..noise import auto_queue_size, reference_queue_size
+    from ..velocity import two_point_velocity, velocity_series
 
     phone = _read_cached(phone_path)
     span = _read_cached(span_path)

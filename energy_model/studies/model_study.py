@@ -1,6 +1,6 @@
 """How far can the trip-energy accuracy on the MOTIVES road trips go? Model variants, scored.
 
-:func:`energy_model.validation.validate_motives` scores the delivered pipeline. This module
+:func:`energy_model.studies.validation.validate_motives` scores the delivered pipeline. This module
 asks the follow-up question with the same folds: would a richer battery model or another
 calibration objective do better? Every variant is calibrated on the training folds only and
 scored on the held-out fold (Eq. 5.1 per trip), for CAN speed and for GNSS kinematics. An
@@ -8,7 +8,7 @@ scored on the held-out fold (Eq. 5.1 per trip), for CAN speed and for GNSS kinem
 error itself as the objective) shows what the same kinematics and model could reach if
 nothing were held out: optimistic for that setting, not an estimate of accuracy, and not a
 bound for other pipelines (other kinematics settings, or the speed scale of
-:func:`~energy_model.validation.validate_motives`, do better).
+:func:`~energy_model.studies.validation.validate_motives`, do better).
 
 Variants
 --------
@@ -40,7 +40,7 @@ Findings on the 104 trips (``evplan validate motives --model-study --json``, see
   96.91); GNSS (the fixed setting of :func:`run_model_study`, vehicle calibrated on the GNSS
   kinematics themselves): 96.18-96.86 % (baseline 96.82, but worst 84.84 %). The delivered
   pipeline (vehicle calibrated on CAN speed, GNSS speeds mapped onto its speed scale,
-  :func:`energy_model.validation.validate_motives`) reaches 97.11 % and 87.21 %; without
+  :func:`energy_model.studies.validation.validate_motives`) reaches 97.11 % and 87.21 %; without
   the speed scale, 96.23 % and 87.29 %. No model variant moves the median by more than its
   fold-to-fold noise (about 0.3-0.5 points);
 * in-sample fit (calibrated on the scored trips, trip-energy objective): CAN speed 97.29 %
@@ -55,7 +55,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .tractive import GRAVITY_MPS2
+from ..tractive import GRAVITY_MPS2
 
 __all__ = ["VARIANTS", "run_model_study", "variant_power"]
 
@@ -139,7 +139,7 @@ def variant_power(variant: str, params, speed, acceleration, slope_rad, temp_c=N
 
 
 def _samples(kin, trace) -> dict:
-    from .trip_energy import sample_intervals
+    from ..trip_energy import sample_intervals
 
     return {
         "v": np.asarray(kin.speed_mps, dtype=float),
@@ -218,13 +218,13 @@ def run_model_study(
         The ``motives`` folder.
     folds, seed : int
         Folds and shuffle seed, the same assignment as
-        :func:`energy_model.validation.validate_motives` [-].
+        :func:`energy_model.studies.validation.validate_motives` [-].
     trip_ids : sequence of str, optional
         Subset of trips (default all).
     variants : sequence of str
         From :data:`VARIANTS`.
     gnss_setting : dict, optional
-        Keyword arguments of :func:`energy_model.trip_energy.gnss_kinematics` for the GNSS
+        Keyword arguments of :func:`energy_model.kinematics.gnss_kinematics` for the GNSS
         kinematics. Default: automatic Q, the speed-banded acceleration queue
         ``((8, 4), (18, 7), (inf, 10))``, the data set's 0.13 s lag and no glitch filter,
         which is what the training folds of ``validate_motives`` chose in 4 of 5 folds
@@ -239,15 +239,15 @@ def run_model_study(
         summary, "gnss_proposed": summary}}, "in_sample_fit": {...},
         "trip_offset_w": {...}}``; a summary holds median, mean and worst accuracy [%].
     """
-    from .readers import read_motives_trip
-    from .trip_energy import can_kinematics, gnss_kinematics
-    from .validation import GNSS_LAG_S, _fold_assignment, _trip_files
+    from ..io.motives import read_motives_trip
+    from ..kinematics import can_kinematics, gnss_kinematics
+    from .validation import GNSS_LAG_S, fold_assignment, trip_files
 
     note = progress or (lambda _msg: None)
     bad = [v for v in variants if v not in VARIANTS]
     if bad or not variants:
         raise ValueError(f"variants must be from {VARIANTS}; got {list(variants)}")
-    files = _trip_files(data_dir, trip_ids, folds)
+    files = trip_files(data_dir, trip_ids, folds)
     ids = list(files)
     n = len(ids)
     setting = dict(
@@ -267,7 +267,7 @@ def run_model_study(
     truth = np.array([float(np.dot(s["P"], s["dt"])) for s in sources["can_speed"]])
     if np.any(truth <= 0):
         raise ValueError("trips with non-positive measured energy cannot be scored")
-    fold_of = _fold_assignment(n, folds, seed)
+    fold_of = fold_assignment(n, folds, seed)
     note(f"read {n} trips")
 
     def acc(est, true):

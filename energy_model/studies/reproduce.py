@@ -1,6 +1,6 @@
 """Reproduction of the thesis's chapter-5 results on simulated trials.
 
-Pipeline per trial (method.md section 5):
+Pipeline per trial (thesis chapter 4.4):
 
 1. trim the acceleration and deceleration stages on the 200 Hz reference speed; the threshold
    is ``min(0.4, 0.75 * target)`` m/s (the thesis's fixed 0.4 m/s would drop everything of the
@@ -37,6 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..tractive import TractiveModel
 from .simulation import (
     SPEEDS_MPS,
     TABLE_5_1,
@@ -46,7 +47,6 @@ from .simulation import (
     TRUE_KV,
     simulate_campaign,
 )
-from .tractive import TractiveModel
 
 METHODS = (
     "electrical",
@@ -140,9 +140,9 @@ class Reproduction:
 
 
 def _process_trial(trial):
-    from .gnss import geodetic_to_enu, project_principal, synchronise, trim_stages
-    from .noise import auto_queue_size
-    from .velocity import queue_size, two_point_velocity, velocity_series
+    from ..gnss import geodetic_to_enu, project_principal, synchronise, trim_stages
+    from ..noise import auto_queue_size
+    from ..velocity import queue_size, two_point_velocity, velocity_series
 
     target = trial.target_speed_mps
     sl = trim_stages(trial.ref_speed_mps, min(0.4, 0.75 * target))
@@ -216,7 +216,7 @@ def _process_trial(trial):
 
 
 def _trial_powers(res: TrialResult, model) -> dict:
-    from .statistics import unbiased_power
+    from ..statistics import unbiased_power
 
     out = {"electrical": res.electrical_w}
     for name in ("gnss_proposed", "gnss_two_point", "gnss_auto_q", "reference_speed"):
@@ -303,9 +303,9 @@ def queue_choice_study(
         ``{"target_velocity_variance": .., "seeds": .., "auto": {...}, "auto_mse": {...},
         "total_std": {...}, "best": {...}}`` with means over the seeds.
     """
-    from .noise import auto_queue_size
+    from ..noise import auto_queue_size
+    from ..velocity import queue_size, velocity_series
     from .simulation import gauss_markov
-    from .velocity import queue_size, velocity_series
 
     dt, n = 0.2, 1500
     rows = {"auto": [], "auto_mse": [], "total_std": [], "best": []}
@@ -367,7 +367,7 @@ def run_reproduction(
         Where to write ``fig_5_6_fit.png``, ``fig_5_8_estimates.png`` and
         ``reproduction.json``; nothing is written when omitted.
     error_model : str
-        GNSS error model of the simulator (see :mod:`energy_model.simulation`).
+        GNSS error model of the simulator (see :mod:`energy_model.studies.simulation`).
     trials_per_condition : int
         Trials per terrain and speed (9 in the thesis).
 
@@ -375,7 +375,7 @@ def run_reproduction(
     -------
     Reproduction
     """
-    from .identification import IdentificationError, identify_parameters
+    from ..identification import IdentificationError, identify_parameters
     from .simulation import true_kt
 
     trials = simulate_campaign(

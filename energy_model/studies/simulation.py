@@ -37,7 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .tractive import TractiveModel
+from ..tractive import TractiveModel
 
 TERRAINS = ("grass", "gravel", "asphalt")
 SPEEDS_MPS = (0.4, 1.0)
@@ -267,7 +267,7 @@ class Trial:
 
     @property
     def electrical_power_w(self) -> np.ndarray:
-        """Sum over the two motors of voltage x current (method.md section 5.5) [W]."""
+        """Sum over the two motors of voltage x current, the thesis's ground truth [W]."""
         return np.sum(self.voltage_v * self.current_a, axis=1)
 
     @property
@@ -339,7 +339,7 @@ def simulate_trial(
     -------
     Trial
     """
-    from .gnss import enu_to_geodetic
+    from ..gnss import enu_to_geodetic
 
     terrain, target = _condition(terrain, speed_mps)
     if error_model not in ERROR_MODELS:

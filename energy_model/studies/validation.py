@@ -17,8 +17,8 @@ Protocol
   The candidate *list* itself (in particular the speed-banded acceleration queues) was drawn
   up during development from trip-energy errors on half of the trips with a vehicle fitted
   on the other half: a weaker separation than the per-fold choice, stated as such. The GNSS
-  lag (0.13 s) is the data set's documented figure and the grade window (100 m) is fixed a
-  priori; neither is tuned.
+  lag (0.13 s, the positions' lag behind the CAN channels) and the grade window (100 m) are
+  fixed a priori; neither is tuned.
 * **Methods**:
 
   - ``gnss_proposed``: optimal weights (Eq. 3.37) on the along-track distance from positions;
@@ -36,7 +36,7 @@ Protocol
 Speed scale
 -----------
 The vehicle is calibrated on the on-board (CAN) speed, but GNSS distances are 0.8-1.5 %
-longer than the integrated CAN speed on every trip (data README). The calibrated ``Kv`` and
+longer than the integrated CAN speed on every trip. The calibrated ``Kv`` and
 ``Kt`` are therefore referred to the CAN speed scale, and evaluating them with GNSS speeds
 over-predicts the rolling (``~ v``) and aerodynamic (``~ v^3``) energy by about 1 and 4 %.
 With ``speed_scale`` on, the GNSS speed, acceleration and distance of a scored trip are
@@ -51,10 +51,21 @@ from __future__ import annotations
 
 import numpy as np
 
-from .consumption import accuracy_pct
-from .trace import Trace
+from ..consumption import accuracy_pct
+from ..trace import Trace
 
-__all__ = ["validate_motives", "DEFAULT_Q_CANDIDATES", "DEFAULT_GLITCH_CANDIDATES", "MAIN_METHODS"]
+__all__ = [
+    "validate_motives",
+    "plot_validation",
+    "fold_assignment",
+    "trip_files",
+    "DEFAULT_Q_CANDIDATES",
+    "DEFAULT_QA_CANDIDATES",
+    "DEFAULT_GLITCH_CANDIDATES",
+    "DEFAULT_SPEED_SCALE_CANDIDATES",
+    "MAIN_METHODS",
+    "GNSS_LAG_S",
+]
 
 # Velocity queue sizes; None = automatic per trip (noise estimate + Algorithm 1, target
 # 1 (m/s)^2). The trip energy is far more sensitive to the acceleration queue.
@@ -83,16 +94,36 @@ def _summary(acc: np.ndarray) -> dict:
 
 
 def _truth_wh(trace: Trace) -> float:
-    from .trip_energy import _steps
+    from ..trip_energy import sample_intervals
 
-    return float(np.dot(trace.channels["power_w"], _steps(trace.time_s)) / 3600.0)
+    return float(np.dot(trace.channels["power_w"], sample_intervals(trace.time_s)) / 3600.0)
 
 
 def _acc(est: float, truth: float) -> float:
     return float(accuracy_pct(est, truth))
 
 
-def _fold_assignment(n: int, folds: int, seed: int) -> np.ndarray:
+def fold_assignment(n: int, folds: int, seed: int) -> np.ndarray:
+    """Fold of each of ``n`` trips: a seeded shuffle cut into ``folds`` nearly equal parts.
+
+    ``numpy.random.default_rng(seed).permutation(n)`` split by ``numpy.array_split`` (module
+    docstring, *Folds*); the model study (:mod:`energy_model.studies.model_study`) uses the
+    same folds.
+
+    Parameters
+    ----------
+    n : int
+        Number of trips [-].
+    folds : int
+        Number of folds [-].
+    seed : int
+        Seed of the shuffle [-].
+
+    Returns
+    -------
+    numpy.ndarray
+        Fold index ``0 .. folds - 1`` per trip, in trip order.
+    """
     perm = np.random.default_rng(seed).permutation(n)
     out = np.empty(n, dtype=int)
     for k, part in enumerate(np.array_split(perm, folds)):
@@ -100,9 +131,24 @@ def _fold_assignment(n: int, folds: int, seed: int) -> np.ndarray:
     return out
 
 
-def _trip_files(data_dir, trip_ids, folds) -> dict:
-    """The trip files to score (all, or ``trip_ids``), checked against the fold count."""
-    from .readers import list_motives_trips
+def trip_files(data_dir, trip_ids, folds) -> dict:
+    """The trip files to score (all, or ``trip_ids``), checked against the fold count.
+
+    Parameters
+    ----------
+    data_dir : str or os.PathLike
+        The ``motives`` folder (or its ``trips`` folder).
+    trip_ids : sequence of str or None
+        Trip ids to score; None: every trip of the folder.
+    folds : int
+        Number of folds, at least 2 and at most the number of trips [-].
+
+    Returns
+    -------
+    dict of str to pathlib.Path
+        Trip id -> file, in id order (the order of ``trip_ids`` when given).
+    """
+    from ..io.motives import list_motives_trips
 
     files = list_motives_trips(data_dir)
     if trip_ids is not None:
@@ -152,7 +198,7 @@ def validate_motives(
     qa_candidates : sequence of (int or schedule)
         Acceleration queues the training folds choose from: sizes >= 2, or speed-banded
         schedules ``((max_speed_mps, Qa), ..., (inf, Qa))`` (see
-        :func:`energy_model.trip_energy.gnss_kinematics`).
+        :func:`energy_model.kinematics.gnss_kinematics`).
     glitch_candidates : sequence of (float or None)
         Timing-glitch filter settings the training folds choose from.
     speed_scale_candidates : sequence of bool
@@ -174,18 +220,20 @@ def validate_motives(
         "mean_accuracy_pct", "worst_accuracy_pct", ...}}, "per_trip": [...],
         "fold_settings": [...], "calibration_sources": {...}, "goal": {...}}``.
     """
-    from .calibration import calibrate
-    from .readers import read_motives_trip
-    from .trip_energy import (
+    from ..calibration import calibrate
+    from ..io.motives import read_lab_tests, read_motives_trip
+    from ..kinematics import (
+        along_track,
+        along_track_kinematics,
         can_kinematics,
-        energy_from_kinematics,
         gnss_distance_m,
-        gnss_kinematics,
+        project_trace,
         rescale_kinematics,
     )
+    from ..trip_energy import energy_from_kinematics
 
     note = progress or (lambda _msg: None)
-    files = _trip_files(data_dir, trip_ids, folds)
+    files = trip_files(data_dir, trip_ids, folds)
     ids = list(files)
     n = len(ids)
     q_candidates = tuple(None if q is None else int(q) for q in q_candidates)
@@ -211,18 +259,22 @@ def validate_motives(
     if np.any(truth <= 0):
         bad = [ids[i] for i in np.flatnonzero(truth <= 0)]
         raise ValueError(f"trips with non-positive measured energy cannot be scored: {bad}")
-    dist = np.array([gnss_distance_m(tr) for tr in traces])
+    # Each trace is projected once; its along-track distance once per glitch setting.
+    tracks = [project_trace(tr) for tr in traces]
+    dist = np.array([gnss_distance_m(tk) for tk in tracks])
     note(f"read {n} trips")
+    along_by_glitch = {}
 
-    def gkin(tr, Q, Qa, glitch):
-        return gnss_kinematics(
-            tr,
-            Q=Q,
-            acceleration_Q=Qa,
-            gnss_lag_s=gnss_lag_s,
-            repair_glitches=glitch is not None,
-            glitch_threshold=3.0 if glitch is None else float(glitch),
-            grade_window_m=grade_window_m,
+    def gkin(i, Q, Qa, glitch):
+        if (i, glitch) not in along_by_glitch:
+            along_by_glitch[i, glitch] = along_track(
+                tracks[i],
+                gnss_lag_s=gnss_lag_s,
+                repair_glitches=glitch is not None,
+                glitch_threshold=3.0 if glitch is None else float(glitch),
+            )
+        return along_track_kinematics(
+            along_by_glitch[i, glitch], Q=Q, acceleration_Q=Qa, grade_window_m=grade_window_m
         )
 
     # Kinematics depend on the positions only, not on the vehicle: compute each setting once.
@@ -230,13 +282,14 @@ def validate_motives(
     proposed_settings = [
         (q, qa, g) for q in q_candidates for qa in qa_candidates for g in glitch_candidates
     ]
-    kin_prop = {s: [gkin(tr, *s) for tr in traces] for s in proposed_settings}
-    kin_two = {g: [gkin(tr, 1, 2, g) for tr in traces] for g in glitch_candidates}
-    kin_auto = [gkin(tr, None, None, 3.0) for tr in traces]
+    kin_prop = {s: [gkin(i, *s) for i in range(n)] for s in proposed_settings}
+    kin_two = {g: [gkin(i, 1, 2, g) for i in range(n)] for g in glitch_candidates}
+    kin_auto = [gkin(i, None, None, 3.0) for i in range(n)]
+    along_by_glitch.clear()
     kin_can = [can_kinematics(tr, grade_window_m=grade_window_m) for tr in traces]
     note("kinematics done")
 
-    fold_of = _fold_assignment(n, folds, seed)
+    fold_of = fold_assignment(n, folds, seed)
 
     def energies(kins, vehicle, method, rows, scale=1.0):
         return np.array(
@@ -258,7 +311,7 @@ def validate_motives(
     lab_vehicle = None
     lab_units = []
     if compare_sources:
-        lab_units = _lab_tests(data_dir)
+        lab_units = read_lab_tests(data_dir)
         if lab_units:
             lab_vehicle = calibrate(lab_units).vehicle
             note(f"lab calibration on {len(lab_units)} tests")
@@ -402,25 +455,6 @@ def _setting_dict(setting, speed_scale=None) -> dict:
     if speed_scale is not None:
         out["speed_scale"] = bool(speed_scale)
     return out
-
-
-def _lab_tests(data_dir) -> list:
-    """Dynamometer tests of the folder, without the high-SOC starts the source skips."""
-    from pathlib import Path
-
-    from .readers import list_motives_lab, read_motives_lab, read_motives_manifest
-
-    try:
-        files = list_motives_lab(data_dir)
-    except ValueError:
-        return []
-    skip = set()
-    manifest = Path(data_dir) / "manifest.csv"
-    if manifest.exists():
-        for rid, row in read_motives_manifest(manifest).items():
-            if row.get("kind") == "lab" and row.get("high_soc_skipped_in_source") == 1:
-                skip.add(rid)
-    return [read_motives_lab(p) for rid, p in files.items() if rid not in skip]
 
 
 def plot_validation(result: dict, path) -> None:

@@ -13,13 +13,13 @@ import json
 
 import numpy as np
 import pytest
+from energy_model.extended import VehicleModel
 from fastapi.testclient import TestClient
 
 from api.app import create_app
 from api.cli import main
-from energy_model.extended import VehicleModel
 from energy_model.gnss import enu_to_geodetic
-from energy_model.readers import read_nmea
+from energy_model.io.nmea import read_nmea
 from energy_model.trace import Trace
 from energy_model.trip_energy import estimate_trip_energy
 

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from energy_model.extended import VehicleModel, battery_power
 from fastapi.testclient import TestClient
 
 from api.app import create_app
-from energy_model.extended import VehicleModel, battery_power
 from energy_model.gnss import enu_to_geodetic
 from energy_model.trace import Trace
 from energy_model.trip_energy import estimate_trip_energy
@@ -106,7 +106,7 @@ def test_estimate_speed_scale_out_of_range(client, bad):
 def test_uploaded_trace_takes_speed_scale_form_field(client):
     import json
 
-    from energy_model.readers import write_csv_trace
+    from energy_model.io.csv_trace import write_csv_trace
 
     tr = _drive(8, n=300)
     trace = Trace(

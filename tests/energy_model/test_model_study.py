@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from energy_model.model_study import VARIANTS, run_model_study, variant_power
 from energy_model.power import battery_power
+from energy_model.studies.model_study import VARIANTS, run_model_study, variant_power
 from energy_model.vehicle import Vehicle
 
 IDS = (
@@ -89,9 +89,10 @@ def study(motives_dir):
 def test_study_baseline_matches_library_calibration(study, motives_dir):
     """The study's own least squares reproduces energy_model.calibration on the same folds."""
     from energy_model.calibration import calibrate
-    from energy_model.readers import list_motives_trips, read_motives_trip
-    from energy_model.trip_energy import can_kinematics, energy_from_kinematics, sample_intervals
-    from energy_model.validation import _fold_assignment
+    from energy_model.io.motives import list_motives_trips, read_motives_trip
+    from energy_model.kinematics import can_kinematics
+    from energy_model.studies.validation import fold_assignment as _fold_assignment
+    from energy_model.trip_energy import energy_from_kinematics, sample_intervals
 
     files = list_motives_trips(motives_dir)
     traces = [read_motives_trip(files[t]) for t in IDS]

@@ -8,7 +8,7 @@ import pytest
 from numpy.testing import assert_allclose
 
 from energy_model.noise import PositionNoise, auto_queue_size, estimate_position_noise
-from energy_model.simulation import gauss_markov
+from energy_model.studies.simulation import gauss_markov
 from energy_model.velocity import queue_size, velocity_series, weights_variance_factor
 
 DT = 0.2

@@ -10,13 +10,10 @@ from numpy.testing import assert_allclose
 
 from energy_model.consumption import accuracy_pct
 from energy_model.gnss import enu_to_geodetic
+from energy_model.kinematics import gnss_distance_m, gnss_kinematics
 from energy_model.power import battery_power
 from energy_model.trace import Trace
-from energy_model.trip_energy import (
-    estimate_trip_energy,
-    gnss_distance_m,
-    gnss_kinematics,
-)
+from energy_model.trip_energy import estimate_trip_energy
 from energy_model.vehicle import UnknownTerrainError, Vehicle, VehicleError
 
 CAR = Vehicle(
@@ -223,7 +220,7 @@ SCORED = ("050", "074", "106")
 @pytest.fixture(scope="module")
 def real(motives_dir):
     from energy_model.calibration import calibrate
-    from energy_model.readers import list_motives_trips, read_motives_trip
+    from energy_model.io.motives import list_motives_trips, read_motives_trip
 
     files = list_motives_trips(motives_dir)
     train = [read_motives_trip(files[i]) for i in TRAIN]
@@ -251,7 +248,7 @@ def test_real_trips_held_out(real, method):
 
 
 def test_real_distance_matches_manifest(motives_dir):
-    from energy_model.readers import list_motives_trips, read_motives_manifest, read_motives_trip
+    from energy_model.io.motives import list_motives_trips, read_motives_manifest, read_motives_trip
 
     files = list_motives_trips(motives_dir)
     manifest = read_motives_manifest(motives_dir)
@@ -281,8 +278,8 @@ def test_speed_banded_acceleration_queue():
 
 
 def test_acceleration_queue_from_variance_target():
+    from energy_model.kinematics import acceleration_sigma as _acceleration_sigma
     from energy_model.noise import estimate_position_noise
-    from energy_model.trip_energy import _acceleration_sigma
 
     trace, _, _ = _trip(9)
     k = gnss_kinematics(trace, Q=2, target_acceleration_variance=0.05, repair_glitches=False)
@@ -330,7 +327,7 @@ def _true_energy_wh(profile, t0, t1):
 
 
 def _noisy_trace(profile, rate_hz, noise, seed, duration_s=300.0):
-    from energy_model.simulation import gauss_markov
+    from energy_model.studies.simulation import gauss_markov
 
     rng = np.random.default_rng(seed)
     dt = 1.0 / rate_hz
@@ -437,7 +434,7 @@ def test_stop_at_the_end_of_the_trace():
 
 
 def test_rescale_kinematics_and_errors():
-    from energy_model.trip_energy import rescale_kinematics
+    from energy_model.kinematics import rescale_kinematics
 
     trace, _, _ = _trip(0, n=400)
     kin = gnss_kinematics(trace)

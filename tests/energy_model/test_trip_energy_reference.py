@@ -14,9 +14,10 @@ import pytest
 from numpy.testing import assert_array_equal
 
 from energy_model.gnss import enu_to_geodetic, geodetic_to_enu
+from energy_model.kinematics import Q_RULES, gnss_kinematics
 from energy_model.noise import auto_queue_size
 from energy_model.trace import Trace
-from energy_model.trip_energy import Q_RULES, estimate_trip_energy, gnss_kinematics
+from energy_model.trip_energy import estimate_trip_energy
 from energy_model.vehicle import Vehicle
 
 ORIGIN = (43.87, 125.28, 0.0)

@@ -6,7 +6,11 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from energy_model.validation import MAIN_METHODS, _fold_assignment, validate_motives
+from energy_model.studies.validation import (
+    MAIN_METHODS,
+    validate_motives,
+)
+from energy_model.studies.validation import fold_assignment as _fold_assignment
 
 IDS = ("001", "016", "050", "074")
 SMALL = {
@@ -34,7 +38,7 @@ def test_shape(result):
 
 def test_every_trip_scored_once_with_parameters_from_other_folds(result, motives_dir):
     from energy_model.calibration import calibrate
-    from energy_model.readers import list_motives_trips, read_motives_trip
+    from energy_model.io.motives import list_motives_trips, read_motives_trip
     from energy_model.trip_energy import estimate_trip_energy
     from energy_model.vehicle import Vehicle, parse_vehicle
 
@@ -58,7 +62,7 @@ def test_every_trip_scored_once_with_parameters_from_other_folds(result, motives
 
 
 def test_truth_accuracy_and_baseline_recomputed(result, motives_dir):
-    from energy_model.readers import read_motives_manifest
+    from energy_model.io.motives import read_motives_manifest
 
     manifest = read_motives_manifest(motives_dir)
     rows = {r["trip"]: r for r in result["per_trip"]}
@@ -98,7 +102,7 @@ def test_folds_seeded_and_errors(motives_dir):
 
 
 def test_plot(result, tmp_path):
-    from energy_model.validation import plot_validation
+    from energy_model.studies.validation import plot_validation
 
     out = tmp_path / "v.png"
     plot_validation(result, out)
@@ -110,13 +114,10 @@ def test_speed_scale_recomputed_from_training_distances(result, motives_dir):
     and a prediction made with it equals the pipeline run on rescaled kinematics."""
     import dataclasses
 
-    from energy_model.readers import list_motives_trips, read_motives_trip
-    from energy_model.trip_energy import (
-        energy_from_kinematics,
-        gnss_kinematics,
-        sample_intervals,
-    )
-    from energy_model.validation import GNSS_LAG_S
+    from energy_model.io.motives import list_motives_trips, read_motives_trip
+    from energy_model.kinematics import gnss_kinematics
+    from energy_model.studies.validation import GNSS_LAG_S
+    from energy_model.trip_energy import energy_from_kinematics, sample_intervals
     from energy_model.vehicle import parse_vehicle
 
     files = list_motives_trips(motives_dir)

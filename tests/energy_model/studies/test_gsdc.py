@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from energy_model.gsdc import list_gsdc_pairs, run_gsdc_check, speed_error_study
 from energy_model.noise import reference_queue_size
+from energy_model.studies.gsdc import list_gsdc_pairs, run_gsdc_check, speed_error_study
 
 MTV1 = "2020-05-14-US-MTV-1"
 # README: speed from positions, bias and s.d. (m/s), per drive/phone
@@ -73,7 +73,7 @@ def test_one_drive_doppler_auto_q_lands_near_best(one_drive, gsdc_dir):
     assert one_drive["auto_doppler_within_10pct_of_best"]
 
     from energy_model.gnss import geodetic_to_enu
-    from energy_model.readers import read_nmea
+    from energy_model.io.nmea import read_nmea
     from energy_model.velocity import velocity_series
 
     phone = read_nmea(gsdc_dir / MTV1 / "Pixel4_chipset.nmea.gz")

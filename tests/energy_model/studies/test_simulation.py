@@ -9,7 +9,7 @@ from numpy.testing import assert_allclose
 from scipy.integrate import trapezoid
 
 from energy_model.gnss import geodetic_to_enu, trim_stages
-from energy_model.simulation import (
+from energy_model.studies.simulation import (
     ERROR_MODELS,
     TABLE_5_1,
     TABLE_5_3,

@@ -11,9 +11,9 @@ import pytest
 from numpy.testing import assert_allclose
 
 from api.cli import main
-from energy_model.reproduce import METHODS, TABLE_FIT_KM, run_reproduction
-from energy_model.simulation import GM_TAU_S, TABLE_5_1, TABLE_5_3, WHITE_STD_M
 from energy_model.statistics import power_bias
+from energy_model.studies.reproduce import METHODS, TABLE_FIT_KM, run_reproduction
+from energy_model.studies.simulation import GM_TAU_S, TABLE_5_1, TABLE_5_3, WHITE_STD_M
 from energy_model.tractive import TractiveModel
 
 

@@ -12,21 +12,18 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from numpy.testing import assert_allclose
 
-from energy_model.readers import (
-    CsvColumns,
+from energy_model.io import read_trace
+from energy_model.io.csv_trace import CsvColumns, read_csv_trace, write_csv_trace
+from energy_model.io.gpx import read_gpx, write_gpx
+from energy_model.io.motives import (
     LabTest,
     list_motives_lab,
     list_motives_trips,
-    read_csv_trace,
-    read_gpx,
     read_motives_lab,
     read_motives_manifest,
     read_motives_trip,
-    read_nmea,
-    read_trace,
-    write_csv_trace,
-    write_gpx,
 )
+from energy_model.io.nmea import read_nmea
 from energy_model.trace import Trace
 
 # --------------------------------------------------------------------------------------
