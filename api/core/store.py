@@ -14,7 +14,7 @@ Durability and concurrency:
 - ``":memory:"`` (or ``None``) keeps everything in one shared connection guarded by a lock, for
   tests and throw-away servers.
 
-The class knows nothing of HTTP; :mod:`api.app` is the only user in the service.
+The class knows nothing of HTTP; :mod:`api.services` are its users in the service.
 """
 
 from __future__ import annotations
@@ -372,8 +372,19 @@ class Store:
 
         return self._write(op)
 
-    def list(self, kind: str, *, limit: int = 50, offset: int = 0) -> tuple[list[Document], int]:
-        """One page of a collection, ordered by id, without bodies (``body == ""``).
+    def list(
+        self, kind: str, *, limit: int = 50, offset: int = 0, bodies: bool = False
+    ) -> tuple[list[Document], int]:
+        """One page of a collection, ordered by id.
+
+        Parameters
+        ----------
+        kind : str
+            Collection.
+        limit, offset : int
+            Page size and documents skipped.
+        bodies : bool
+            Read the bodies too (otherwise ``body == ""``).
 
         Returns
         -------
@@ -391,14 +402,15 @@ class Store:
                 total = conn.execute(
                     "SELECT COUNT(*) FROM documents WHERE kind = ?", (kind,)
                 ).fetchone()[0]
+                body = "body" if bodies else "''"
                 rows = conn.execute(
-                    "SELECT id, version, revision, summary, created_at, updated_at FROM documents"
-                    " WHERE kind = ? ORDER BY id LIMIT ? OFFSET ?",
+                    f"SELECT id, version, revision, {body}, summary, created_at, updated_at"
+                    " FROM documents WHERE kind = ? ORDER BY id LIMIT ? OFFSET ?",
                     (kind, limit, offset),
                 ).fetchall()
             finally:
                 conn.execute("COMMIT")
-        items = [Document(kind, r[0], r[1], r[2], "", json.loads(r[3]), r[4], r[5]) for r in rows]
+        items = [Document(kind, r[0], r[1], r[2], r[3], json.loads(r[4]), r[5], r[6]) for r in rows]
         return items, total
 
 

@@ -534,9 +534,9 @@ def test_estimate_constant_speed_matches_closed_form(client):
 
 
 def test_estimate_json_equals_uploads_and_library(client):
-    from energy_model.extended import VehicleModel
     from energy_model.trace import Trace
     from energy_model.trip_energy import estimate_trip_energy
+    from energy_model.vehicle import Vehicle
 
     tr = straight_trace(n=240, dt=1.0)
     veh = one_terrain()
@@ -545,9 +545,7 @@ def test_estimate_json_equals_uploads_and_library(client):
         "/v1/estimates", json={"trace": tr, "vehicle_id": "ute", "include_series": False}
     )
     assert js.status_code == 200, js.text
-    model = VehicleModel.from_dict(
-        {k: v for k, v in veh.items() if k not in ("name", "battery")}, terrain="haul_road"
-    )
+    model = Vehicle.model_validate(veh)
     lib = estimate_trip_energy(Trace(tr["time_s"], tr["lat_deg"], tr["lon_deg"]), model)
     np.testing.assert_allclose(js.json()["energy_wh"], lib.energy_wh, rtol=1e-12)
     assert js.json()["Q"] == lib.Q
@@ -683,7 +681,7 @@ def test_observation_errors(client):
 
 
 def test_oversized_route_request_is_413():
-    """The fast path of POST /v1/routes reads the body itself: the limit still holds."""
+    """The body limit holds for a declared and for a streamed route request."""
     with TestClient(create_app(None, max_body_bytes=200)) as c:
         big = _route(network_id="n", vehicle_id="v", origin="A" * 300)
 
@@ -700,10 +698,11 @@ def test_oversized_route_request_is_413():
 
 def _monitored_drives():
     """Three 1 Hz drives with speed swings and measured battery power of a known vehicle."""
-    from energy_model.extended import VehicleModel, battery_power
+    from energy_model.power import battery_power
+    from energy_model.vehicle import Vehicle
 
-    truth = VehicleModel(
-        Km=6.6e-4, Kv=0.8, Kt=436.0, mass_kg=2000.0, drivetrain_efficiency=0.9,
+    truth = Vehicle(
+        Km=6.6e-4, Kv=0.8, Kt={"haul_road": 436.0}, mass_kg=2000.0, drivetrain_efficiency=0.9,
         regen_efficiency=0.6, auxiliary_power_w=400.0,
     )  # fmt: skip
     rng = np.random.default_rng(0)
@@ -745,7 +744,7 @@ def test_calibration_from_series_equals_library_and_stores(client):
     lib = calibrate(traces, mass_kg=2000.0, speed_source="gnss")
     assert out["method"] == "series" and out["trials"] == 3
     np.testing.assert_allclose(out["Km"], lib.vehicle.Km, rtol=1e-9)
-    np.testing.assert_allclose(out["Kt"]["haul_road"], lib.vehicle.Kt, rtol=1e-9)
+    np.testing.assert_allclose(out["Kt"]["haul_road"], lib.vehicle.kt(), rtol=1e-9)
     for name, value in lib.parameters.items():
         np.testing.assert_allclose(out["parameters"][name], value, rtol=1e-9)
         key = "Kt[haul_road]" if name == "Kt" else name

@@ -13,7 +13,7 @@ from fastapi.testclient import TestClient
 from numpy.testing import assert_allclose
 
 from api.app import create_app
-from api.store import Store, VersionConflict
+from api.core.store import Store, VersionConflict
 from tests.api.test_app import (
     API_KEY,
     R_EARTH,
@@ -208,7 +208,7 @@ def test_network_delete_removes_observations_in_the_same_transaction(client):
     assert r.status_code == 200 and r.json()["traversals"] > 0 and r.json()["version"] == 1
     # observations are their own record: the network's ETag does not move
     assert client.get("/v1/networks/line").headers["etag"] == '"1"'
-    store = client.app.state.service.store
+    store = client.app.state.repository.store
     r = client.delete("/v1/networks/line", headers={"If-Match": '"2"'})
     _precondition_error(r, "if-match")
     assert store.get("observations", "line") is not None
@@ -400,13 +400,21 @@ FIT = ("Km", "Kv", "Kt", "drivetrain_efficiency", "regen_efficiency", "auxiliary
 POWER_NOISE_W = 100.0
 
 
-def _truth():
-    from energy_model.extended import VehicleModel
+TRUE = {
+    "Km": 6.6e-4, "Kv": 0.8, "Kt": 436.0, "drivetrain_efficiency": 0.9, "regen_efficiency": 0.6,
+    "auxiliary_power_w": 400.0,
+}  # fmt: skip
 
-    return VehicleModel(
-        Km=6.6e-4, Kv=0.8, Kt=436.0, mass_kg=2000.0, drivetrain_efficiency=0.9,
-        regen_efficiency=0.6, auxiliary_power_w=400.0,
-    )  # fmt: skip
+
+def _vehicle(values: dict):
+    """The vehicle of the parameters ``values`` (``Kt`` a number: the one terrain "road")."""
+    from energy_model.vehicle import Vehicle
+
+    return Vehicle(mass_kg=2000.0, **{**values, "Kt": {"road": values["Kt"]}})
+
+
+def _truth():
+    return _vehicle(TRUE)
 
 
 def _cycle(rng, n):
@@ -427,7 +435,7 @@ def _cycle(rng, n):
 def _speed_drives(count=24, n=200, seed=0, sigma_m=0.5):
     """Drives with the exact on-board speed, positions with ``sigma_m`` noise per axis, and the
     battery power of the true vehicle plus white noise of POWER_NOISE_W."""
-    from energy_model.extended import battery_power
+    from energy_model.power import battery_power
 
     rng = np.random.default_rng(seed)
     truth = _truth()
@@ -455,15 +463,14 @@ def _least_squares_std(drives) -> dict:
     """Standard errors of the fit with exact speed, from first principles: white power noise
     of std s gives ``cov = s^2 (J^T J)^-1`` with ``J`` the model's Jacobian at the truth
     (central differences), independent of the library's cluster-robust intervals."""
-    from energy_model.extended import VehicleModel, battery_power
+    from energy_model.power import battery_power
 
     v = np.concatenate([d["speed_mps"] for d in drives])
     a = np.concatenate([np.gradient(np.asarray(d["speed_mps"]), d["time_s"]) for d in drives])
-    x0 = np.array([getattr(_truth(), k) for k in FIT])
+    x0 = np.array([TRUE[k] for k in FIT])
 
     def power(x):
-        model = VehicleModel(mass_kg=2000.0, **dict(zip(FIT, x, strict=True)))
-        return battery_power(model, v, a, 0.0)
+        return battery_power(_vehicle(dict(zip(FIT, x, strict=True))), v, a, 0.0)
 
     cols = []
     for k in range(len(FIT)):
@@ -498,18 +505,17 @@ def test_speed_source_recovers_the_true_vehicle(client, speed_drives):
         assert r.status_code == 200, r.text
         out[source] = r.json()
         assert out[source]["speed_source"] == source and out[source]["method"] == "series"
-    truth = _truth()
     std = _least_squares_std(speed_drives)
     fit = out["speed"]
     params = fit["parameters"]
-    assert_allclose(fit["Kv"], truth.Kv, rtol=0, atol=4 * std["Kv"])
-    assert_allclose(fit["Kt"]["road"], truth.Kt, rtol=0, atol=4 * std["Kt"])
+    assert_allclose(fit["Kv"], TRUE["Kv"], rtol=0, atol=4 * std["Kv"])
+    assert_allclose(fit["Kt"]["road"], TRUE["Kt"], rtol=0, atol=4 * std["Kt"])
     assert fit["Kv"] == params["Kv"] and fit["Kt"]["road"] == params["Kt"]
     for name in FIT:  # Kv, Kt, the auxiliary power and the others
-        assert_allclose(params[name], getattr(truth, name), rtol=0, atol=4 * std[name])
+        assert_allclose(params[name], TRUE[name], rtol=0, atol=4 * std[name])
         key = "Kt[road]" if name == "Kt" else name
         lo, hi = fit["confidence_intervals"][key]
-        assert lo < getattr(truth, name) < hi, (name, lo, hi)
+        assert lo < TRUE[name] < hi, (name, lo, hi)
     # the answer is the library's: "speed" is calibrate's "can" source, "gnss" its "gnss"
     traces = [
         Trace(
@@ -526,8 +532,8 @@ def test_speed_source_recovers_the_true_vehicle(client, speed_drives):
             assert_allclose(out[source]["parameters"][name], value, rtol=1e-9)
     # positions carry errors in variables (documented in energy_model.calibration): the
     # auxiliary power is far off there and within a few watts with the speed channel
-    gnss_aux_err = abs(out["gnss"]["parameters"]["auxiliary_power_w"] - truth.auxiliary_power_w)
-    assert gnss_aux_err > 10 * abs(params["auxiliary_power_w"] - truth.auxiliary_power_w)
+    gnss_aux_err = abs(out["gnss"]["parameters"]["auxiliary_power_w"] - TRUE["auxiliary_power_w"])
+    assert gnss_aux_err > 10 * abs(params["auxiliary_power_w"] - TRUE["auxiliary_power_w"])
 
 
 def test_speed_source_defaults_and_trials(client, speed_drives):

@@ -12,9 +12,10 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from pydantic import ValidationError
 
-from api import schemas as s
-from api.app import _field_loc, create_app
-from planner.models import Battery
+from api.app import create_app
+from api.schemas.requests import CalibrationRequest, RouteRequest, TraceIn
+from energy_model.checks import parse_location
+from energy_model.vehicle import Battery
 from tests.api.test_app import small_network, vehicle
 
 finite = st.floats(allow_nan=False, allow_infinity=False, width=64)
@@ -50,12 +51,12 @@ def test_route_request_needs_exactly_one_network_and_vehicle(
         body["vehicle_id"] = "v1"
     ok = has_net != has_net_id and has_veh != has_veh_id
     if ok:
-        req = s.RouteRequest.model_validate(body)
-        again = s.RouteRequest.model_validate_json(req.model_dump_json(exclude_none=True))
+        req = RouteRequest.model_validate(body)
+        again = RouteRequest.model_validate_json(req.model_dump_json(exclude_none=True))
         assert again == req
     else:
         with pytest.raises(ValidationError, match="exactly one of"):
-            s.RouteRequest.model_validate(body)
+            RouteRequest.model_validate(body)
 
 
 @given(doc_id=st.text(max_size=140))
@@ -64,7 +65,7 @@ def test_stored_ids_follow_the_pattern(doc_id):
     body = {"network_id": doc_id, "vehicle_id": "v", "origin": "A", "destination": "B"}
     valid = re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._-]{0,127}", doc_id) is not None
     try:
-        s.RouteRequest.model_validate(body)
+        RouteRequest.model_validate(body)
         accepted = True
     except ValidationError as exc:
         accepted = False
@@ -82,7 +83,7 @@ def test_battery_accepted_iff_physical(capacity, soc_initial, soc_min, soc_max):
 
     valid = (
         math.isfinite(capacity)
-        and capacity > 0
+        and 0 < capacity <= 1e9
         and unit(soc_initial)
         and unit(soc_min)
         and unit(soc_max)
@@ -127,7 +128,7 @@ def test_trace_accepted_iff_consistent(tr):
         and (z is None or (len(z) == n and all(math.isfinite(x) for x in z)))
     )
     try:
-        model = s.TraceIn.model_validate(tr)
+        model = TraceIn.model_validate(tr)
     except ValidationError as exc:
         assert not valid, exc
         # every problem names a field of the trace (or the whole trace for cross-field ones)
@@ -150,7 +151,7 @@ def test_field_paths_become_locations(parts):
     text = ""
     for p in parts:
         text += f"[{p}]" if isinstance(p, int) else (f".{p}" if text else p)
-    assert _field_loc(text) == parts
+    assert parse_location(text) == parts
 
 
 @given(store_as=st.none() | st.just("robot"), with_vehicle=st.booleans())
@@ -164,9 +165,9 @@ def test_calibration_store_needs_vehicle(store_as, with_vehicle):
         body["vehicle"] = {"mass_kg": 50.0, "drivetrain_efficiency": 0.8}
     if store_as is not None and not with_vehicle:
         with pytest.raises(ValidationError, match="store_as needs vehicle"):
-            s.CalibrationRequest.model_validate(body)
+            CalibrationRequest.model_validate(body)
     else:
-        assert s.CalibrationRequest.model_validate(body).store_as == store_as
+        assert CalibrationRequest.model_validate(body).store_as == store_as
 
 
 _client = TestClient(create_app(None))

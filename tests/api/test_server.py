@@ -13,6 +13,7 @@ from pathlib import Path
 import httpx
 import pytest
 
+from energy_model.vehicle import Vehicle
 from tests.api.test_app import line_drive, line_network, one_terrain, small_network, vehicle
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -98,7 +99,9 @@ def test_serve_write_restart_read_back(db):
     server = Server(db, api_key=KEY)  # same file, new process
     try:
         with httpx.Client(base_url=server.url, timeout=30) as c:
-            assert c.get("/v1/vehicles/ute").json()["vehicle"] == vehicle()
+            # the stored vehicle is the validated one: the given fields and the defaults
+            stored = Vehicle.model_validate(vehicle()).model_dump(exclude_none=True)
+            assert c.get("/v1/vehicles/ute").json()["vehicle"] == stored
             doc = c.get("/v1/networks/farm").json()
             assert doc["version"] == 1 and len(doc["network"]["edges"]) == 14
             again = c.post("/v1/routes", json=query)

@@ -9,7 +9,7 @@ import threading
 
 import pytest
 
-from api.store import Store, VersionConflict
+from api.core.store import Store, VersionConflict
 
 
 @pytest.fixture(params=["memory", "file"])
@@ -159,7 +159,7 @@ def test_uncommitted_write_is_absent_after_crash(tmp_path):
 
 
 def test_missing_directory_is_a_clear_error(tmp_path):
-    from api.store import StoreError
+    from api.core.store import StoreError
 
     with pytest.raises(StoreError, match="directory does not exist"):
         Store(tmp_path / "nope" / "db.sqlite")

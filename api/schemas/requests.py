@@ -1,43 +1,40 @@
-"""Request and response models of the HTTP API, split by direction.
+"""Request models of the HTTP API (what clients send).
 
-The planner's own models (:mod:`planner.models`) are reused for the formats the planner issue
-defines (network, vehicle, battery, answer); everything else the service adds lives here.
-Units are in the field names; ``soc`` is a fraction 0-1.
+Vehicles and batteries are :class:`energy_model.vehicle.Vehicle` and
+:class:`energy_model.vehicle.Battery`; what a calibration needs besides the fitted parameters
+(:data:`VehicleBase`) is derived from ``Vehicle``'s own fields, so the bounds and defaults are
+those of the one vehicle definition.
 """
 
 from __future__ import annotations
 
-from typing import Annotated, Any, Literal
+import copy
+from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationInfo,
+    create_model,
+    field_validator,
+    model_validator,
+)
 
-from planner.models import Answer, Battery, NetworkSpec, Vehicle
+from energy_model.vehicle import Battery, Vehicle
+from planner.models import NetworkSpec
 
 __all__ = [
     "ID_PATTERN",
-    "Answer",
+    "DocId",
+    "CALIBRATED_FIELDS",
     "CalibrationRequest",
-    "CalibrationResponse",
     "CalibrationTrial",
-    "Deleted",
-    "ErrorBody",
-    "ErrorItem",
     "EstimateRequest",
-    "EstimateResponse",
-    "EstimateSeries",
-    "Health",
-    "NetworkDocument",
-    "NetworkInfo",
-    "NetworkPage",
-    "NetworkPut",
     "ObservationRequest",
-    "ObservationResponse",
-    "ObservationsDocument",
     "RouteRequest",
     "TraceIn",
     "VehicleBase",
-    "VehicleDocument",
-    "VehiclePage",
 ]
 
 #: Ids of stored documents: 1-128 characters, letters, digits, ``.``, ``_`` and ``-``.
@@ -50,27 +47,9 @@ class _Request(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
 
-# --------------------------------------------------------------------------------------------
-# errors and health
-# --------------------------------------------------------------------------------------------
-class ErrorItem(BaseModel):
-    """One problem: where (``loc``, a path into the request) and what (``msg``)."""
-
-    loc: list[str | int] = Field(description='Path of the offending input, e.g. ["body", "origin"]')
-    msg: str = Field(description="What is wrong")
-    type: str = Field(description="Machine-readable kind of problem")
-
-
-class ErrorBody(BaseModel):
-    """The body of every error response (4xx)."""
-
-    detail: list[ErrorItem]
-
-
-class Health(BaseModel):
-    status: Literal["ok"]
-    version: str
-    database: str = Field(description='"sqlite" file or "memory"')
+def _exactly_one(model, a: str, b: str) -> None:
+    if (getattr(model, a) is None) == (getattr(model, b) is None):
+        raise ValueError(f"give exactly one of {a} and {b}")
 
 
 # --------------------------------------------------------------------------------------------
@@ -90,61 +69,10 @@ class RouteRequest(_Request):
     payload_kg: float = Field(0.0, ge=0, allow_inf_nan=False, description="Payload [kg]")
 
     @model_validator(mode="after")
-    def _exactly_one(self):
-        if (self.network is None) == (self.network_id is None):
-            raise ValueError("give exactly one of network and network_id")
-        if (self.vehicle is None) == (self.vehicle_id is None):
-            raise ValueError("give exactly one of vehicle and vehicle_id")
+    def _one_network_one_vehicle(self):
+        _exactly_one(self, "network", "network_id")
+        _exactly_one(self, "vehicle", "vehicle_id")
         return self
-
-
-# --------------------------------------------------------------------------------------------
-# stored networks and vehicles
-# --------------------------------------------------------------------------------------------
-class _Stored(BaseModel):
-    id: str
-    version: int = Field(description="1 on creation, +1 on every replacement")
-    created_at: float = Field(description="Unix time of creation [s]")
-    updated_at: float = Field(description="Unix time of the last write [s]")
-
-
-class NetworkInfo(_Stored):
-    nodes: int = Field(description="Number of nodes")
-    edges: int = Field(description="Number of directed edges")
-    chargers: int = Field(description="Number of chargers")
-
-
-class NetworkPut(NetworkInfo):
-    created: bool = Field(description="True if the id was new")
-
-
-class NetworkDocument(NetworkInfo):
-    network: NetworkSpec
-
-
-class _Page(BaseModel):
-    total: int = Field(description="Number of stored documents")
-    limit: int
-    offset: int
-    next_offset: int | None = Field(description="Offset of the next page; null on the last page")
-
-
-class NetworkPage(_Page):
-    items: list[NetworkInfo]
-
-
-class Deleted(BaseModel):
-    id: str
-    deleted: Literal[True]
-
-
-class VehicleDocument(_Stored):
-    vehicle: Vehicle
-    created: bool | None = Field(None, description="On PUT: true if the id was new")
-
-
-class VehiclePage(_Page):
-    items: list[VehicleDocument]
 
 
 # --------------------------------------------------------------------------------------------
@@ -224,8 +152,7 @@ class EstimateRequest(_Request):
 
     @model_validator(mode="after")
     def _one_vehicle(self):
-        if (self.vehicle is None) == (self.vehicle_id is None):
-            raise ValueError("give exactly one of vehicle and vehicle_id")
+        _exactly_one(self, "vehicle", "vehicle_id")
         return self
 
     @field_validator("auto_q")
@@ -242,32 +169,6 @@ class EstimateRequest(_Request):
         return value
 
 
-class EstimateSeries(BaseModel):
-    time_s: list[float | None] = Field(description="Sample times [s]")
-    speed_mps: list[float | None] = Field(description="Estimated speed [m/s]")
-    power_w: list[float | None] = Field(description="Instantaneous power consumption (IPC) [W]")
-
-
-class EstimateResponse(BaseModel):
-    energy_wh: float | None = Field(description="Trip energy [Wh]")
-    average_power_w: float | None = Field(description="Average power [W]")
-    duration_s: float | None = Field(description="Duration covered by the estimate [s]")
-    distance_m: float | None = Field(description="Distance travelled [m]")
-    Q: int = Field(description="Queue size used")
-    q_rule: Literal["given", "noise", "speed", "none"] = Field(
-        description='How Q was chosen: "given" (the request\'s Q, or Q = 1 of two_point), '
-        '"noise" (auto_q "noise"), "speed" (auto_q "speed", against the speed_mps channel) '
-        'or "none" (a trace that never moves: no queue was needed)'
-    )
-    noise_sigma_m: float | None = Field(
-        description="Positioning noise estimated from the trace [m]"
-    )
-    method: str
-    points: int = Field(description="Number of trace samples")
-    speed_scale: float = Field(1.0, description="Speed factor applied to the GNSS kinematics [-]")
-    series: EstimateSeries | None = None
-
-
 class ObservationRequest(_Request):
     """GNSS traces of traversals of a stored network, to update per-edge consumption."""
 
@@ -278,24 +179,8 @@ class ObservationRequest(_Request):
 
     @model_validator(mode="after")
     def _one_vehicle(self):
-        if (self.vehicle is None) == (self.vehicle_id is None):
-            raise ValueError("give exactly one of vehicle and vehicle_id")
+        _exactly_one(self, "vehicle", "vehicle_id")
         return self
-
-
-class ObservationResponse(BaseModel):
-    network_id: str
-    traversals: int = Field(description="Edge traversals recorded from these traces")
-    edges_updated: int = Field(description="Distinct directed edges updated")
-    energy_wh: float = Field(description="Energy of the recorded traversals [Wh]")
-    version: int = Field(description="Version of the network's observation record")
-
-
-class ObservationsDocument(BaseModel):
-    network_id: str
-    version: int
-    updated_at: float
-    records: list[dict[str, Any]] = Field(description="Per-edge running means with counts")
 
 
 # --------------------------------------------------------------------------------------------
@@ -313,20 +198,21 @@ class CalibrationTrial(_Request):
     terrain: str = Field(min_length=1, max_length=100, description="Terrain label")
 
 
-class VehicleBase(_Request):
-    """What a calibration cannot identify, needed to store the result as a vehicle."""
+#: The tractive parameters a calibration identifies (Eq. 3.2); every other field of
+#: :class:`energy_model.vehicle.Vehicle` is in :data:`VehicleBase`.
+CALIBRATED_FIELDS = ("Km", "Kv", "Kt")
 
-    name: str | None = None
-    mass_kg: float = Field(gt=0, allow_inf_nan=False, description="Unladen mass [kg]")
-    drivetrain_efficiency: float = Field(gt=0, le=1, description="Drivetrain efficiency [-]")
-    regen_efficiency: float = Field(
-        0.0, ge=0, le=1, description="Share of negative power recovered"
-    )
-    auxiliary_power_w: float = Field(
-        0.0, ge=0, allow_inf_nan=False, description="Auxiliary load [W]"
-    )
-    cruise_speed_mps: float | None = Field(None, gt=0, allow_inf_nan=False)
-    battery: Battery | None = None
+VehicleBase = create_model(
+    "VehicleBase",
+    __config__=Vehicle.model_config,
+    __doc__="What a calibration cannot identify, needed to store the result as a vehicle: "
+    "every field of Vehicle except Km, Kv and Kt, with the same bounds and defaults.",
+    **{
+        name: (field.annotation, copy.copy(field))
+        for name, field in Vehicle.model_fields.items()
+        if name not in CALIBRATED_FIELDS
+    },
+)
 
 
 class CalibrationRequest(_Request):
@@ -359,8 +245,7 @@ class CalibrationRequest(_Request):
 
     @model_validator(mode="after")
     def _consistent(self):
-        if (self.trials is None) == (self.series is None):
-            raise ValueError("give exactly one of trials and series")
+        _exactly_one(self, "trials", "series")
         if self.store_as is not None and self.vehicle is None:
             raise ValueError("store_as needs vehicle (mass_kg, drivetrain_efficiency, ...)")
         if self.series is not None:
@@ -381,37 +266,3 @@ class CalibrationRequest(_Request):
                 "speed_source 'speed' applies to series; trials carry their mean speeds"
             )
         return self
-
-
-class CalibrationResponse(BaseModel):
-    Km: float = Field(description="Copper-loss coefficient [W/N^2]")
-    Kv: float = Field(description="Aerodynamic coefficient [N s^2/m^2]")
-    Kt: dict[str, float] = Field(description="Flat-ground force per terrain [N]")
-    confidence_intervals: dict[str, list[float | None]] = Field(
-        description='95 % intervals [low, high] by parameter ("Km", "Kv", "Kt[terrain]")'
-    )
-    residuals_w: list[float | None] = Field(
-        description="Fit residual per trial [W] (empty with series)"
-    )
-    method: Literal["means", "series"] = Field("means", description="Which data were fitted")
-    speed_source: Literal["gnss", "speed"] | None = Field(
-        None,
-        description='With series: where speed came from ("gnss" positions or the "speed" '
-        "channel); null with trials",
-    )
-    parameters: dict[str, float | None] | None = Field(
-        None, description="With series: every fitted parameter, in model units"
-    )
-    identifiability: dict[str, str] | None = Field(
-        None, description="With series: what each parameter can and cannot be told apart from"
-    )
-    residual_rms_w: float | None = Field(None, description="RMS of model minus measured power [W]")
-    gnss_speed_scale: float | None = Field(
-        None,
-        description='With series and speed_source "speed": on-board per GNSS distance of the '
-        "drives, the speed_scale to estimate with from positions [-]",
-    )
-    trials: int
-    vehicle: Vehicle | None = Field(None, description="The calibrated vehicle, if a base was given")
-    vehicle_id: str | None = None
-    version: int | None = Field(None, description="Version of the stored vehicle")

@@ -1,0 +1,1 @@
+"""Infrastructure of the HTTP service: settings, errors, conditional requests, the store."""

@@ -1,0 +1,290 @@
+"""Error responses of the HTTP API: one body shape, and the one mapping of library exceptions.
+
+Every error has the body ``{"detail": [{"loc": [...], "msg": "...", "type": "..."}]}``
+(:class:`api.schemas.responses.ErrorBody`), ``loc`` a path into the request (``["body",
+"edges", 3, "terrain"]``, ``["path", "network_id"]``, ``["header", "if-match"]``):
+
+- 422: a field is missing, malformed or out of range, a node or terrain is unknown, the
+  computation broke down on the input (``type`` ``numeric_failure``);
+- 404: an unknown stored id (a path id, or ``network_id`` / ``vehicle_id`` in a body);
+- 413: the body exceeds ``max_body_bytes`` or a trace exceeds ``max_trace_points``;
+- 401: a write without the API key when one is configured;
+- 415: a body that is neither JSON nor (for estimates) multipart form data;
+- 412: ``If-Match`` / ``If-None-Match`` does not hold for a stored document.
+
+Library exceptions are mapped to HTTP here and nowhere else: :class:`planner.errors.PlannerError`
+(``NetworkFormatError``, ``UnknownNode``, ``UnknownTerrain``) and
+:class:`energy_model.vehicle.VehicleError` (``UnknownTerrainError``) become 422 located by their
+``field`` (read with :func:`energy_model.checks.parse_location`), any other ``ValueError``
+422 at the body. Inside the services, :func:`errors_at` and :func:`numeric_failures` locate
+them at the part of the request being worked on (one trace of several, the uploaded file).
+"""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Iterable, Sequence
+from typing import Any
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+from pydantic import ValidationError
+from starlette.exceptions import HTTPException
+
+from energy_model.checks import format_location, parse_location
+from energy_model.vehicle import UnknownTerrainError, VehicleError
+from planner.errors import PlannerError
+
+from ..schemas.responses import ErrorBody
+
+__all__ = [
+    "ApiError",
+    "InvalidInput",
+    "NotFound",
+    "TooLarge",
+    "Unauthorized",
+    "PreconditionFailed",
+    "UnsupportedMediaType",
+    "clean_errors",
+    "error_item",
+    "errors_at",
+    "numeric_failures",
+    "error_responses",
+    "install_error_handlers",
+]
+
+Loc = Sequence[str | int]
+
+
+# --------------------------------------------------------------------------------------------
+# errors raised by the service layer
+# --------------------------------------------------------------------------------------------
+class ApiError(HTTPException):
+    """An error response with one located problem.
+
+    Parameters
+    ----------
+    msg : str
+        What is wrong.
+    loc : sequence of str or int
+        Where, as a path into the request.
+    type : str, optional
+        Machine-readable kind of problem; the class's default if absent.
+    headers : dict, optional
+        Response headers.
+    """
+
+    status = 422
+    kind = "value_error"
+
+    def __init__(self, msg: str, loc: Loc = (), *, type: str | None = None, headers=None):
+        item = {"loc": list(loc), "msg": msg, "type": type or self.kind}
+        super().__init__(status_code=self.status, detail=[item], headers=headers)
+
+
+class InvalidInput(ApiError):
+    """422: a field is wrong."""
+
+
+class NotFound(ApiError):
+    """404: no stored document of this kind has this id."""
+
+    status, kind = 404, "not_found"
+
+    def __init__(self, what: str, doc_id: str, loc: Loc):
+        super().__init__(f"no {what} with id {doc_id!r}", loc)
+
+
+class TooLarge(ApiError):
+    """413: the body or a trace is over its limit."""
+
+    status, kind = 413, "too_large"
+
+    def __init__(self, msg: str = "request body too large", loc: Loc = ("body",)):
+        super().__init__(msg, loc)
+
+
+class Unauthorized(ApiError):
+    """401: a write without the configured API key."""
+
+    status, kind = 401, "unauthorized"
+
+    def __init__(self):
+        super().__init__(
+            "this write needs the API key (X-API-Key header or Authorization: Bearer)",
+            ("header", "X-API-Key"),
+            headers={"WWW-Authenticate": "Bearer"},
+        )
+
+
+class PreconditionFailed(ApiError):
+    """412: ``If-Match`` / ``If-None-Match`` does not hold."""
+
+    status, kind = 412, "precondition_failed"
+
+
+class UnsupportedMediaType(ApiError):
+    """415: a body in a format the operation does not read."""
+
+    status, kind = 415, "unsupported_media_type"
+
+
+# --------------------------------------------------------------------------------------------
+# library exceptions -> located problems
+# --------------------------------------------------------------------------------------------
+_NUMERIC_FAILURES: tuple[type[BaseException], ...] = (
+    FloatingPointError,
+    ZeroDivisionError,
+    OverflowError,
+)
+
+
+def _numeric_types() -> tuple[type[BaseException], ...]:
+    import numpy as np
+
+    return (np.linalg.LinAlgError, *_NUMERIC_FAILURES)
+
+
+def clean_errors(errors: Iterable[dict], prefix: Loc = ()) -> list[dict]:
+    """pydantic / FastAPI error dicts as ``{"loc", "msg", "type"}`` items under ``prefix``."""
+    out = []
+    for e in errors:
+        loc = [p if isinstance(p, int | str) else str(p) for p in e.get("loc", ())]
+        out.append(
+            {"loc": [*prefix, *loc], "msg": str(e.get("msg", "")), "type": str(e.get("type", ""))}
+        )
+    return out
+
+
+def error_item(exc: BaseException, loc: Loc = ("body",), *, fields: bool = True) -> dict:
+    """The located problem of a library exception (the one mapping of this module).
+
+    Parameters
+    ----------
+    exc : Exception
+        A :class:`planner.errors.PlannerError`, :class:`energy_model.vehicle.VehicleError`,
+        pydantic ``ValidationError``, ``ValueError`` or ``KeyError``.
+    loc : sequence of str or int
+        Location of the part of the request the exception is about.
+    fields : bool
+        Append the exception's own ``field`` to ``loc`` (False: keep it in the message).
+    """
+    if isinstance(exc, PlannerError):
+        where = parse_location(exc.field) if fields else []
+        return {"loc": [*loc, *where], "msg": str(exc), "type": type(exc).__name__}
+    if isinstance(exc, VehicleError):
+        where = parse_location(exc.field) if fields else []
+        msg = exc.problem if fields else str(exc)
+        missing = isinstance(exc, UnknownTerrainError) and exc.terrain is None
+        if missing and where:
+            msg = f"{msg} in {format_location(where)}"
+        return {"loc": [*loc, *where], "msg": msg, "type": "missing" if missing else "value_error"}
+    if isinstance(exc, ValidationError):
+        msg = "; ".join(f"{format_location(e['loc'])}: {e['msg']}" for e in exc.errors())
+        return {"loc": list(loc), "msg": msg, "type": "value_error"}
+    if isinstance(exc, KeyError) and exc.args:
+        return {"loc": list(loc), "msg": str(exc.args[0]), "type": "value_error"}
+    return {"loc": list(loc), "msg": str(exc), "type": "value_error"}
+
+
+@contextlib.contextmanager
+def errors_at(loc: Loc, *, context: str | None = None, fields: bool = True):
+    """Inside: library exceptions (:func:`error_item`, ``KeyError`` too) -> 422 at ``loc``.
+
+    Parameters
+    ----------
+    loc : sequence of str or int
+        Location of the input being processed (``["body", "traces", 2]``).
+    context : str, optional
+        Written before the exception's message (``"cannot read the trace (csv)"``).
+    fields : bool
+        Locate by the exception's own ``field`` below ``loc`` (as :func:`error_item`).
+    """
+    try:
+        yield
+    except (PlannerError, ValueError, KeyError) as exc:
+        if isinstance(exc, _numeric_types()):
+            raise
+        item = error_item(exc, loc, fields=fields)
+        if context:
+            item["msg"] = f"{context}: {item['msg']}"
+        raise RequestValidationError([item]) from exc
+
+
+@contextlib.contextmanager
+def numeric_failures(loc: Loc):
+    """Numerical breakdowns on degenerate input (singular fits, overflow) -> 422 at ``loc``.
+
+    Floating-point warnings are silenced inside (``numpy.errstate(all="ignore")``): results
+    are checked for finiteness by the code that uses them.
+    """
+    import numpy as np
+
+    try:
+        with np.errstate(all="ignore"):
+            yield
+    except _numeric_types() as exc:
+        raise RequestValidationError(
+            [
+                {
+                    "loc": list(loc),
+                    "msg": f"the computation failed on this input ({type(exc).__name__}: {exc})",
+                    "type": "numeric_failure",
+                }
+            ]
+        ) from exc
+
+
+# --------------------------------------------------------------------------------------------
+# OpenAPI and handlers
+# --------------------------------------------------------------------------------------------
+_DESCRIPTIONS = {
+    401: "Missing or wrong API key",
+    404: "Unknown id",
+    412: "If-Match or If-None-Match does not hold for the stored document",
+    413: "Body or trace too large",
+    415: "Unsupported media type",
+    422: "Invalid input; loc names the field",
+}
+
+
+def error_responses(*codes: int) -> dict[int | str, dict[str, Any]]:
+    """OpenAPI ``responses`` of these error codes, each with the :class:`ErrorBody` model."""
+    return {code: {"model": ErrorBody, "description": _DESCRIPTIONS[code]} for code in codes}
+
+
+def _body(detail: list[dict], status: int, headers=None) -> JSONResponse:
+    return JSONResponse({"detail": detail}, status_code=status, headers=headers)
+
+
+async def _on_request_validation(request: Request, exc: RequestValidationError):
+    return _body(clean_errors(exc.errors()), 422)
+
+
+async def _on_pydantic(request: Request, exc: ValidationError):
+    return _body(clean_errors(exc.errors(include_url=False), ("body",)), 422)
+
+
+async def _on_http(request: Request, exc: HTTPException):
+    detail = exc.detail
+    if exc.status_code == 400:  # FastAPI/Starlette: a body that cannot be decoded at all
+        msg = f"the body cannot be decoded ({detail}): send UTF-8 JSON"
+        return _body([{"loc": ["body"], "msg": msg, "type": "json_invalid"}], 422)
+    if not isinstance(detail, list):
+        detail = [{"loc": [], "msg": str(detail), "type": "http_error"}]
+    return _body(detail, exc.status_code, getattr(exc, "headers", None))
+
+
+async def _on_library(request: Request, exc: Exception):
+    return _body([error_item(exc, ("body",))], 422)
+
+
+def install_error_handlers(app: FastAPI) -> None:
+    """Render every error of ``app`` in the one shape (module docstring)."""
+    app.add_exception_handler(RequestValidationError, _on_request_validation)
+    app.add_exception_handler(HTTPException, _on_http)
+    app.add_exception_handler(PlannerError, _on_library)
+    app.add_exception_handler(VehicleError, _on_library)
+    app.add_exception_handler(ValidationError, _on_pydantic)
+    app.add_exception_handler(ValueError, _on_library)

@@ -1,0 +1,137 @@
+"""``POST /v1/estimates``: power and trip energy of a GNSS trace, sent as JSON or uploaded."""
+
+from __future__ import annotations
+
+import json
+from typing import Any
+
+from fastapi import APIRouter, Request
+from fastapi.concurrency import run_in_threadpool
+from starlette.datastructures import UploadFile
+from starlette.exceptions import HTTPException
+
+from ..core.errors import InvalidInput, UnsupportedMediaType, error_responses
+from ..deps import RepositoryDep, SettingsDep
+from ..schemas.requests import ID_PATTERN, EstimateRequest
+from ..schemas.responses import EstimateResponse
+from ..services.estimates import estimate, parse_estimate_fields, parse_estimate_json
+from ..services.traces import TRACE_FORMATS, check_points, format_from_name, read_uploaded_trace
+
+__all__ = ["router", "MULTIPART_SCHEMA", "REQUEST_MODELS"]
+
+router = APIRouter(prefix="/v1/estimates", tags=["estimates"])
+
+#: Models the OpenAPI document needs beside those of the routes' signatures.
+REQUEST_MODELS = (EstimateRequest,)
+
+#: The upload form of an estimate (OpenAPI).
+MULTIPART_SCHEMA = {
+    "type": "object",
+    "required": ["file"],
+    "properties": {
+        "file": {"type": "string", "format": "binary", "description": "CSV, GPX or NMEA trace"},
+        "format": {
+            "type": "string",
+            "enum": list(TRACE_FORMATS),
+            "description": "File format; from the file name's extension if absent",
+        },
+        "vehicle": {"type": "string", "description": "Vehicle as JSON text (or give vehicle_id)"},
+        "vehicle_id": {"type": "string", "pattern": ID_PATTERN},
+        "terrain": {"type": "string", "minLength": 1},
+        "method": {"type": "string", "enum": ["proposed", "two_point", "unbiased"]},
+        "Q": {"type": "integer", "minimum": 1, "maximum": 200},
+        "auto_q": {
+            "type": "string",
+            "enum": ["noise", "speed"],
+            "description": 'How Q is chosen when absent: "noise" (default) or "speed" (against '
+            "the file's speed channel: NMEA RMC speed over ground, a CSV speed_mps column)",
+        },
+        "speed_scale": {
+            "type": "number",
+            "exclusiveMinimum": 0.5,
+            "exclusiveMaximum": 2.0,
+            "description": "Factor mapping GNSS speeds onto the vehicle calibration's speed scale",
+        },
+        "include_series": {"type": "boolean"},
+    },
+}
+
+_FORM_FIELDS = ("vehicle_id", "terrain", "method", "Q", "auto_q", "speed_scale", "include_series")
+
+
+async def _from_form(request: Request, max_points: int):
+    """The request and trace of a multipart upload (the file read off the event loop)."""
+    try:
+        form = await request.form(max_files=1, max_fields=20)
+    except HTTPException:  # 413 of the body limit, the form parser's own 400
+        raise
+    except Exception as exc:  # malformed multipart framing
+        raise InvalidInput(f"malformed multipart body: {exc}", ("body",)) from exc
+    upload = form.get("file")
+    if not isinstance(upload, UploadFile):
+        raise InvalidInput("upload the trace as the file field", ("body", "file"), type="missing")
+    fields: dict[str, Any] = {}
+    for key in _FORM_FIELDS:
+        value = form.get(key)
+        if isinstance(value, str) and value != "":
+            fields[key] = value
+    vehicle_txt = form.get("vehicle")
+    if isinstance(vehicle_txt, str) and vehicle_txt != "":
+        try:
+            fields["vehicle"] = json.loads(vehicle_txt)
+        except json.JSONDecodeError as exc:
+            raise InvalidInput(
+                f"vehicle is not JSON: {exc}", ("body", "vehicle"), type="json_invalid"
+            ) from exc
+    fmt = form.get("format")
+    if not isinstance(fmt, str) or fmt == "":
+        fmt = format_from_name(upload.filename)  # None: read_trace tells it from the content
+    elif fmt not in TRACE_FORMATS:
+        raise InvalidInput(
+            f"format must be one of {', '.join(TRACE_FORMATS)}", ("body", "format"), type="enum"
+        )
+    req = parse_estimate_fields(fields)  # pydantic errors: 422 at the form's fields
+    data = await upload.read()
+    trace = await run_in_threadpool(read_uploaded_trace, data, fmt)
+    check_points(len(trace), max_points, ("body", "file"))
+    return req, trace
+
+
+@router.post(
+    "",
+    response_model=EstimateResponse,
+    responses=error_responses(404, 413, 415, 422),
+    summary="Power and trip energy from a GNSS trace",
+    openapi_extra={
+        "requestBody": {
+            "required": True,
+            "content": {
+                "application/json": {"schema": {"$ref": "#/components/schemas/EstimateRequest"}},
+                "multipart/form-data": {"schema": MULTIPART_SCHEMA},
+            },
+        }
+    },
+)
+async def post_estimate(request: Request, repository: RepositoryDep, settings: SettingsDep):
+    """A GNSS trace (JSON, or an uploaded CSV / GPX / NMEA file) and a vehicle -> average
+    power, trip energy, the IPC series, the chosen queue size Q, how it was chosen
+    (``q_rule``) and the noise estimate. ``auto_q: "speed"`` chooses Q against the trace's
+    independent speed (``speed_mps``; for NMEA uploads the RMC speed over ground).
+
+    The body is read here; parsing, validation and the estimate run in a worker thread."""
+    ctype = request.headers.get("content-type", "").split(";")[0].strip().lower()
+    if ctype == "multipart/form-data":
+        req, trace = await _from_form(request, settings.max_trace_points)
+        return await run_in_threadpool(estimate, repository, req, trace, "file")
+    if ctype in ("application/json", "") or ctype.endswith("+json"):
+        raw = await request.body()
+
+        def from_json():
+            req, trace = parse_estimate_json(raw, settings.max_trace_points)
+            return estimate(repository, req, trace, "json")
+
+        return await run_in_threadpool(from_json)
+    raise UnsupportedMediaType(
+        f"unsupported content type {ctype!r}: send JSON or multipart/form-data",
+        ("header", "content-type"),
+    )
