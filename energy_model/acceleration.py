@@ -51,7 +51,7 @@ import math
 
 import numpy as np
 
-from .velocity import _check_dt, _check_positions
+from .velocity import check_dt, check_positions
 
 __all__ = [
     "acceleration_weights",
@@ -64,7 +64,7 @@ __all__ = [
 ]
 
 
-def _check_queue(Q) -> int:
+def check_queue(Q) -> int:
     if isinstance(Q, bool) or not isinstance(Q, (int, np.integer)):
         raise ValueError(f"Q must be an integer >= 2, got {Q!r}")
     if Q < 2:
@@ -96,7 +96,7 @@ def acceleration_weights(Q: int) -> np.ndarray:
         Weights, shape ``(Q+1,)``, newest sample first; ``ah = w @ X / dt^2`` refers to the
         queue centre, ``Q dt / 2`` before the newest sample [-].
     """
-    Q = _check_queue(Q)
+    Q = check_queue(Q)
     j = np.arange(Q + 1, dtype=float)
     u = j - Q / 2.0
     den = (Q - 1.0) * Q * (Q + 1.0) * (Q + 2.0) * (Q + 3.0)
@@ -125,7 +125,7 @@ def acceleration_weights_kkt(Q: int) -> np.ndarray:
     numpy.ndarray
         Weights, shape ``(Q+1,)``, newest sample first [-].
     """
-    Q = _check_queue(Q)
+    Q = check_queue(Q)
     C, b = _constraints(Q)
     scale = np.array([1.0, 1.0 / Q, 1.0 / Q**2])
     C = C * scale[:, None]
@@ -168,7 +168,7 @@ def acceleration_weights_qp(Q: int, *, tolerance: float = 1e-10) -> np.ndarray:
     """
     import cvxpy as cp
 
-    Q = _check_queue(Q)
+    Q = check_queue(Q)
     s = np.arange(Q + 1, dtype=float) / Q
     y = cp.Variable(Q + 1)
     problem = cp.Problem(
@@ -194,7 +194,7 @@ def acceleration_variance_factor(Q: int) -> float:
 
     ``Var[ah] = sx^2 * w^T w / dt^4`` for i.i.d. position error of standard deviation ``sx``.
     """
-    Q = _check_queue(Q)
+    Q = check_queue(Q)
     return 720.0 / ((Q - 1.0) * Q * (Q + 1.0) * (Q + 2.0) * (Q + 3.0))
 
 
@@ -223,7 +223,7 @@ def acceleration_std(sigma_x, dt, Q: int) -> float:
         raise ValueError(f"sigma_x must be a finite non-negative number, got {sigma_x!r}") from None
     if not math.isfinite(sx) or sx < 0:
         raise ValueError(f"sigma_x must be a finite non-negative number, got {sigma_x!r}")
-    dt = _check_dt(dt)
+    dt = check_dt(dt)
     return sx * math.sqrt(acceleration_variance_factor(Q)) / (dt * dt)
 
 
@@ -260,9 +260,9 @@ def acceleration_series(positions, dt, Q: int) -> np.ndarray:
         For a bad ``Q`` or ``dt``, non-finite positions, a wrong shape or fewer than ``Q + 1``
         samples.
     """
-    Q = _check_queue(Q)
-    dt = _check_dt(dt)
-    x = _check_positions(positions, Q)
+    Q = check_queue(Q)
+    dt = check_dt(dt)
+    x = check_positions(positions, Q)
     n = x.shape[0]
     X = x[:, None] if x.ndim == 1 else x
     X = X - X[0]  # the weights sum to zero: a shift changes nothing but rounding
@@ -307,8 +307,8 @@ def acceleration_series_times(time_s, positions, Q: int, *, chunk_size: int = 65
     numpy.ndarray
         Acceleration, same shape as ``positions`` [m/s^2].
     """
-    Q = _check_queue(Q)
-    x = _check_positions(positions, Q)
+    Q = check_queue(Q)
+    x = check_positions(positions, Q)
     n = x.shape[0]
     try:
         t = np.asarray(time_s, dtype=float)

@@ -13,10 +13,10 @@ import numpy as np
 from .statistics import unbiased_power
 from .tractive import TractiveModel
 from .velocity import (
-    _check_dt,
-    _check_positions,
-    _check_queue,
-    _check_sigma,
+    check_dt,
+    check_positions,
+    check_queue,
+    check_sigma,
     queue_size,
     velocity_series,
     velocity_std,
@@ -175,18 +175,18 @@ def power_from_positions(
     m = _model(model)
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
-    dt = _check_dt(dt)
-    sx = None if sigma_x is None else _check_sigma(sigma_x)
+    dt = check_dt(dt)
+    sx = None if sigma_x is None else check_sigma(sigma_x)
     if method == "two_point":
-        if Q is not None and _check_queue(Q) != 1:
+        if Q is not None and check_queue(Q) != 1:
             raise ValueError(f"Q must be 1 (or omitted) for method 'two_point', got {Q!r}")
         Q = 1
     elif Q is None:
         if sx is None:
             raise ValueError(f"Q or sigma_x is required for method {method!r}")
         Q = queue_size(sx, dt)
-    Q = _check_queue(Q)
-    x = _check_positions(positions, Q)
+    Q = check_queue(Q)
+    x = check_positions(positions, Q)
     if method == "unbiased":
         if sx is None:
             raise ValueError("sigma_x is required for method 'unbiased'")

@@ -64,7 +64,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .velocity import _check_dt, optimal_weights, velocity_series, weights_variance_factor
+from .velocity import check_dt, optimal_weights, velocity_series, weights_variance_factor
 
 
 def _positions_matrix(positions) -> np.ndarray:
@@ -250,7 +250,7 @@ def estimate_position_noise(
         White std, random-walk rate, detrended total std.
     """
     x = _positions_matrix(positions)
-    dt = _check_dt(dt)
+    dt = check_dt(dt)
     if (
         isinstance(degree, bool)
         or not isinstance(degree, (int, np.integer))
@@ -389,7 +389,7 @@ def motion_power(positions, dt, window: int, noise: PositionNoise) -> tuple[floa
         Mean squared along-track jerk [(m/s^3)^2].
     """
     x = _positions_matrix(positions)
-    dt = _check_dt(dt)
+    dt = check_dt(dt)
     window = int(window)
     if not 4 <= window <= x.shape[0]:
         raise ValueError(f"window must be in 4..{x.shape[0]} (samples), got {window}")
@@ -473,7 +473,7 @@ def predicted_velocity_mse(
     if reference not in ("centre", "newest"):
         raise ValueError(f"reference must be 'centre' or 'newest', got {reference!r}")
     x = _positions_matrix(positions)
-    dt = _check_dt(dt)
+    dt = check_dt(dt)
     if noise is None:
         noise = estimate_position_noise(x, dt, max_window=max_window, degree=noise_degree)
     qs = [int(q) for q in queue_sizes]
@@ -775,7 +775,7 @@ def reference_queue_size(
         ``epochs``, or when no epoch has the full queue of ``max(qs)``.
     """
     x = _positions_matrix(positions)
-    dt = _check_dt(dt)
+    dt = check_dt(dt)
     n = x.shape[0]
     r = _check_reference_speed(reference_speed, n)
     q_list = _check_queue_list(qs)
@@ -784,9 +784,9 @@ def reference_queue_size(
     if time_s is None:
         cuts = np.empty(0, dtype=int)
     else:
-        from .velocity import _check_times
+        from .velocity import check_times
 
-        t = _check_times(time_s, n)
+        t = check_times(time_s, n)
         cuts = np.flatnonzero(np.abs(np.diff(t) - dt) > _GAP_TOLERANCE * dt) + 1
     if epochs is None:
         allowed = np.ones(n, dtype=bool)

@@ -39,9 +39,11 @@ __all__ = [
 
 
 # ----------------------------------------------------------------------------- validation
+# Argument checks shared by the estimators (velocity, acceleration, noise, consumption).
 
 
-def _check_queue(Q, name: str = "Q") -> int:
+def check_queue(Q, name: str = "Q") -> int:
+    """A queue size checked: an integer >= 1 (``name`` in the message) [-]."""
     if isinstance(Q, bool) or not isinstance(Q, (int, np.integer)):
         raise ValueError(f"{name} must be a positive integer, got {Q!r}")
     if Q < 1:
@@ -49,7 +51,8 @@ def _check_queue(Q, name: str = "Q") -> int:
     return int(Q)
 
 
-def _check_dt(dt) -> float:
+def check_dt(dt) -> float:
+    """A sample step checked: a finite positive number [s]."""
     try:
         x = float(dt)
     except (TypeError, ValueError):
@@ -59,7 +62,9 @@ def _check_dt(dt) -> float:
     return x
 
 
-def _check_positions(positions, Q: int, name: str = "positions") -> np.ndarray:
+def check_positions(positions, Q: int, name: str = "positions") -> np.ndarray:
+    """Positions checked as a finite ``(n,)`` or ``(n, d)`` array of at least ``Q + 1`` samples
+    [m]."""
     try:
         x = np.asarray(positions, dtype=float)
     except (TypeError, ValueError):
@@ -77,7 +82,8 @@ def _check_positions(positions, Q: int, name: str = "positions") -> np.ndarray:
     return x
 
 
-def _check_times(time_s, n: int, name: str = "time_s") -> np.ndarray:
+def check_times(time_s, n: int, name: str = "time_s") -> np.ndarray:
+    """Sample times checked: ``n`` finite, strictly increasing values [s]."""
     try:
         t = np.asarray(time_s, dtype=float)
     except (TypeError, ValueError):
@@ -119,7 +125,7 @@ def difference_matrix(Q: int) -> np.ndarray:
     numpy.ndarray
         ``D_Q``, shape ``(Q, Q+1)`` [-].
     """
-    Q = _check_queue(Q)
+    Q = check_queue(Q)
     j = np.arange(1, Q + 1, dtype=float)
     D = np.zeros((Q, Q + 1))
     D[:, 0] = 1.0 / j
@@ -142,7 +148,7 @@ def optimal_weights(Q: int) -> np.ndarray:
     numpy.ndarray
         Weights, shape ``(Q+1,)``, newest sample first; ``vh = Phi @ X / dt`` [-].
     """
-    Q = _check_queue(Q)
+    Q = check_queue(Q)
     k = np.arange(Q + 1, dtype=float)
     return (Q / 2.0 - k) * 12.0 / (Q * (Q + 1.0) * (Q + 2.0))
 
@@ -168,7 +174,7 @@ def weights_kkt(Q: int) -> np.ndarray:
     numpy.ndarray
         Phi, shape ``(Q+1,)``, newest sample first [-].
     """
-    Q = _check_queue(Q)
+    Q = check_queue(Q)
     D = difference_matrix(Q)
     A = D @ D.T
     K = np.zeros((Q + 1, Q + 1))
@@ -206,7 +212,7 @@ def weights_qp(Q: int, *, tolerance: float = 1e-12) -> np.ndarray:
     RuntimeError
         If the solver does not report an optimal solution.
     """
-    Q = _check_queue(Q)
+    Q = check_queue(Q)
     import cvxpy as cp
 
     D = difference_matrix(Q)
@@ -243,7 +249,7 @@ def least_squares_slope_weights(Q: int) -> np.ndarray:
     numpy.ndarray
         ``w``, shape ``(Q+1,)``, newest sample first [1/step].
     """
-    Q = _check_queue(Q)
+    Q = check_queue(Q)
     t = -np.arange(Q + 1, dtype=float)
     V = np.column_stack([np.ones(Q + 1), t])
     return np.linalg.pinv(V)[1]
@@ -255,7 +261,7 @@ def weights_variance_factor(Q: int) -> float:
     The velocity variance for i.i.d. position error of std ``sx`` is
     ``sx^2 * Phi^T Phi / dt^2``.
     """
-    Q = _check_queue(Q)
+    Q = check_queue(Q)
     return 12.0 / (Q * (Q + 1.0) * (Q + 2.0))
 
 
@@ -278,12 +284,13 @@ def velocity_std(sigma_x, dt, Q: int) -> float:
     float
         ``sigma_v`` [m/s].
     """
-    sx = _check_sigma(sigma_x)
-    dt = _check_dt(dt)
+    sx = check_sigma(sigma_x)
+    dt = check_dt(dt)
     return sx * math.sqrt(weights_variance_factor(Q)) / dt
 
 
-def _check_sigma(sigma_x, name: str = "sigma_x") -> float:
+def check_sigma(sigma_x, name: str = "sigma_x") -> float:
+    """A noise std checked: a finite non-negative number [m]."""
     try:
         sx = float(sigma_x)
     except (TypeError, ValueError):
@@ -294,8 +301,8 @@ def _check_sigma(sigma_x, name: str = "sigma_x") -> float:
 
 
 def _queue_args(sigma_x, dt, target_velocity_variance):
-    sx = _check_sigma(sigma_x)
-    dt = _check_dt(dt)
+    sx = check_sigma(sigma_x)
+    dt = check_dt(dt)
     try:
         target = float(target_velocity_variance)
     except (TypeError, ValueError):
@@ -457,9 +464,9 @@ def velocity_series(positions, dt, Q: int) -> np.ndarray:
     ValueError
         For a bad ``Q`` or ``dt``, non-finite positions or fewer than ``Q + 1`` samples.
     """
-    Q = _check_queue(Q)
-    dt = _check_dt(dt)
-    x = _check_positions(positions, Q)
+    Q = check_queue(Q)
+    dt = check_dt(dt)
+    x = check_positions(positions, Q)
     one_d = x.ndim == 1
     X = x[:, None] if one_d else x
     n, d = X.shape
@@ -530,10 +537,10 @@ def velocity_series_times(
     numpy.ndarray
         Velocity, same shape as ``positions`` [m/s].
     """
-    Q = _check_queue(Q)
-    x = _check_positions(positions, Q)
+    Q = check_queue(Q)
+    x = check_positions(positions, Q)
     n = x.shape[0]
-    t = _check_times(time_s, n)
+    t = check_times(time_s, n)
     one_d = x.ndim == 1
     X = x[:, None] if one_d else x
     d = X.shape[1]
