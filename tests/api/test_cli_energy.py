@@ -56,6 +56,8 @@ def test_validate_needs_data(capsys, monkeypatch, tmp_path):
 
 
 def test_calibrate_writes_planner_vehicle(vehicle_file, capsys, motives_dir):
+    from energy_model.vehicle import Vehicle, parse_vehicle
+
     data = json.loads(vehicle_file.read_text())
     assert set(data) == {
         "Km",
@@ -65,9 +67,14 @@ def test_calibrate_writes_planner_vehicle(vehicle_file, capsys, motives_dir):
         "drivetrain_efficiency",
         "regen_efficiency",
         "auxiliary_power_w",
+        "rotating_mass_factor",
         "cruise_speed_mps",
     }
     assert set(data["Kt"]) == {"road"} and data["mass_kg"] == 1919.0
+    assert data["rotating_mass_factor"] == 1.0 and data["cruise_speed_mps"] == 10.0
+    # The file is the one Vehicle, as every interface reads it.
+    assert isinstance(parse_vehicle(data), Vehicle)
+    assert parse_vehicle(data).model_dump(exclude_none=True) == data
     code, out, _ = _run(capsys, ["calibrate", "--motives", str(motives_dir), "--trips", "2",
                                  "--json"])  # fmt: skip
     assert code == 0
@@ -115,14 +122,17 @@ def test_estimate_errors(vehicle_file, capsys, motives_dir, tmp_path):
                                  str(vehicle_file)])  # fmt: skip
     assert code == 2 and "TRACE: file not found" in err
     code, _, err = _run(capsys, ["estimate", str(trip), "--vehicle", str(tmp_path / "v.json")])
-    assert code == 2 and "--vehicle: file not found" in err
+    assert code == 2 and f"{tmp_path / 'v.json'}: vehicle file not found" in err
     bad = tmp_path / "bad.json"
     bad.write_text('{"Km": 1e-4, "Kv": 0.4}')
     code, _, err = _run(capsys, ["estimate", str(trip), "--vehicle", str(bad)])
-    assert code == 2 and "missing" in err and "Kt" in err
+    assert code == 2 and f"{bad}: vehicle.Kt: Field required (and 2 more problems)" in err
+    bad.write_text(json.dumps({**json.loads(vehicle_file.read_text()), "Km": float("nan")}))
+    code, _, err = _run(capsys, ["estimate", str(trip), "--vehicle", str(bad)])
+    assert code == 2 and f"{bad}: vehicle.Km: Input should be a finite number" in err
     bad.write_text("{not json")
     code, _, err = _run(capsys, ["estimate", str(trip), "--vehicle", str(bad)])
-    assert code == 2 and "invalid JSON" in err
+    assert code == 2 and f"{bad}: not valid JSON" in err
     code, _, err = _run(capsys, ["estimate", str(trip), "--vehicle", str(vehicle_file),
                                  "--Q", "0"])  # fmt: skip
     assert code == 2 and "--Q" in err

@@ -13,7 +13,6 @@ import json
 
 import numpy as np
 import pytest
-from energy_model.extended import VehicleModel
 from fastapi.testclient import TestClient
 
 from api.app import create_app
@@ -22,6 +21,7 @@ from energy_model.gnss import enu_to_geodetic
 from energy_model.io.nmea import read_nmea
 from energy_model.trace import Trace
 from energy_model.trip_energy import estimate_trip_energy
+from energy_model.vehicle import parse_vehicle
 
 KNOT_MPS = 1852.0 / 3600.0
 ORIGIN = (48.12, 11.52, 0.0)
@@ -36,9 +36,7 @@ VEHICLE = {
     "auxiliary_power_w": 400.0,
     "cruise_speed_mps": 8.0,
 }
-MODEL = VehicleModel.from_dict(
-    {k: v for k, v in VEHICLE.items() if k != "name"}, terrain="haul_road"
-)
+MODEL = parse_vehicle(VEHICLE)
 
 
 def _drive(n=400, seed=0, sigma_white=3.0, speed_sigma=0.2):

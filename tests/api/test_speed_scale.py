@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from energy_model.extended import VehicleModel, battery_power
 from fastapi.testclient import TestClient
 
 from api.app import create_app
 from energy_model.gnss import enu_to_geodetic
+from energy_model.power import battery_power
 from energy_model.trace import Trace
 from energy_model.trip_energy import estimate_trip_energy
+from energy_model.vehicle import parse_vehicle
 
 ORIGIN = (43.87, 125.28, 0.0)
 VEHICLE = {
@@ -23,7 +24,7 @@ VEHICLE = {
     "auxiliary_power_w": 590.0,
     "cruise_speed_mps": 12.0,
 }
-MODEL = VehicleModel.from_dict(VEHICLE, terrain="road")
+MODEL = parse_vehicle(VEHICLE)
 
 
 def _drive(seed, n=600, on_board_scale=0.98):

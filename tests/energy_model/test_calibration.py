@@ -155,9 +155,9 @@ def test_fixed_parameters_and_errors():
 
 def test_lab_calibration_matches_dynamometer_road_load(motives_dir):
     """Independent check: the car's dynamometer road load F = A + B v + C v^2 (README)."""
-    from energy_model.io.motives import read_lab_tests as _lab_tests
+    from energy_model.io.motives import read_lab_tests
 
-    labs = _lab_tests(motives_dir)
+    labs = read_lab_tests(motives_dir)
     assert len(labs) == 34  # 46 tests minus the 12 high-SOC starts
     res = calibrate(labs)
     eta = res.parameters["drivetrain_efficiency"]

@@ -91,12 +91,12 @@ def test_study_baseline_matches_library_calibration(study, motives_dir):
     from energy_model.calibration import calibrate
     from energy_model.io.motives import list_motives_trips, read_motives_trip
     from energy_model.kinematics import can_kinematics
-    from energy_model.studies.validation import fold_assignment as _fold_assignment
+    from energy_model.studies.validation import fold_assignment
     from energy_model.trip_energy import energy_from_kinematics, sample_intervals
 
     files = list_motives_trips(motives_dir)
     traces = [read_motives_trip(files[t]) for t in IDS]
-    fold = _fold_assignment(len(IDS), 3, 0)
+    fold = fold_assignment(len(IDS), 3, 0)
     acc = np.zeros(len(IDS))
     for k in range(3):
         vehicle = calibrate([traces[i] for i in np.flatnonzero(fold != k)]).vehicle

@@ -278,7 +278,7 @@ def test_speed_banded_acceleration_queue():
 
 
 def test_acceleration_queue_from_variance_target():
-    from energy_model.kinematics import acceleration_sigma as _acceleration_sigma
+    from energy_model.kinematics import acceleration_sigma
     from energy_model.noise import estimate_position_noise
 
     trace, _, _ = _trip(9)
@@ -290,9 +290,9 @@ def test_acceleration_queue_from_variance_target():
         k.distance_m,
     )
     noise = estimate_position_noise(grid_s, 1.0, max_window=12, degree=3)
-    assert _acceleration_sigma(noise, k.acceleration_Q, 1.0) ** 2 <= 0.05 * 1.05
+    assert acceleration_sigma(noise, k.acceleration_Q, 1.0) ** 2 <= 0.05 * 1.05
     if k.acceleration_Q > 2:
-        assert _acceleration_sigma(noise, k.acceleration_Q - 1, 1.0) ** 2 > 0.05 * 0.95
+        assert acceleration_sigma(noise, k.acceleration_Q - 1, 1.0) ** 2 > 0.05 * 0.95
     with pytest.raises(ValueError, match="target_acceleration_variance"):
         gnss_kinematics(trace, target_acceleration_variance=-1.0)
 

@@ -6,11 +6,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from energy_model.studies.validation import (
-    MAIN_METHODS,
-    validate_motives,
-)
-from energy_model.studies.validation import fold_assignment as _fold_assignment
+from energy_model.studies.validation import MAIN_METHODS, fold_assignment, validate_motives
 
 IDS = ("001", "016", "050", "074")
 SMALL = {
@@ -89,10 +85,10 @@ def test_truth_accuracy_and_baseline_recomputed(result, motives_dir):
 
 
 def test_folds_seeded_and_errors(motives_dir):
-    a = _fold_assignment(20, 5, seed=3)
-    assert_allclose(a, _fold_assignment(20, 5, seed=3))
+    a = fold_assignment(20, 5, seed=3)
+    assert_allclose(a, fold_assignment(20, 5, seed=3))
     assert np.bincount(a).tolist() == [4] * 5
-    assert not np.array_equal(a, _fold_assignment(20, 5, seed=4))
+    assert not np.array_equal(a, fold_assignment(20, 5, seed=4))
     with pytest.raises(ValueError, match="folds"):
         validate_motives(motives_dir, folds=1, trip_ids=IDS, **SMALL)
     with pytest.raises(ValueError, match="at least 5 trips"):
