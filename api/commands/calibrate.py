@@ -25,7 +25,10 @@ the planner's JSON form, usable by `evplan estimate --vehicle` and `evplan route
 Road trips with both an on-board speed and positions also give gnss_speed_scale, the
 on-board per GNSS distance (0.986 on the MOTIVES car): the parameters refer to the on-board
 speed's scale, and GNSS speeds are multiplied by it at estimation. The --json output is a
-full calibration result; given to `evplan estimate --vehicle`, its scale is applied:
+full calibration result, the same object as POST /v1/calibrations answers for series
+("vehicle", "parameters", "ci95", "confidence_intervals", "speed_source": "speed" for the
+on-board or dynamometer speed, "gnss_speed_scale", ...); given to `evplan estimate
+--vehicle`, its scale is applied:
 
   evplan calibrate --motives DIR --json > calibration.json
   evplan estimate trip.csv --vehicle calibration.json --motives-settings
@@ -51,9 +54,9 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
+    from api.services.calibrations import series_document
     from energy_model.calibration import calibrate
-    from energy_model.io.motives import list_motives_trips, read_motives_trip
-    from energy_model.io.motives import read_lab_tests as _lab_tests
+    from energy_model.io.motives import list_motives_trips, read_lab_tests, read_motives_trip
 
     if not args.motives:
         raise ValueError("--motives DIR is required (or set EVPLAN_MOTIVES)")
@@ -73,7 +76,7 @@ def run(args) -> int:
             raise ValueError(f"--motives: no road trips in {d / 'trips'}")
         units += [read_motives_trip(p) for p in files]
     if use_lab:
-        labs = _lab_tests(d)
+        labs = read_lab_tests(d)
         if not labs:
             raise ValueError(f"--motives: no dynamometer tests in {d / 'lab'}")
         units += labs
@@ -81,10 +84,9 @@ def run(args) -> int:
     vehicle = result.vehicle.model_dump(exclude_none=True)
     if args.out:
         Path(args.out).write_text(json.dumps(vehicle, indent=2) + "\n", encoding="utf-8")
-    summary = result.to_dict()
-    summary.pop("energy_rel_error")
     if args.json:
-        print(json.dumps(summary))
+        # the shape of POST /v1/calibrations with series (api.services.calibrations)
+        print(json.dumps(series_document(result), allow_nan=False))
         return 0
     print(
         f"calibrated on {result.n_units} {result.source} unit(s), {result.n_samples} samples; "

@@ -14,56 +14,131 @@ Stored documents persist in the SQLite file given by --db (or $EVPLAN_DB); witho
 an in-memory database is used and everything is lost at exit. With --api-key (or
 $EVPLAN_API_KEY) every write needs the header "X-API-Key: KEY".
 
+Every option can also be set by an environment variable (shown with each option); an option
+given here wins over the environment.
+
 examples:
   evplan serve --db evplan.sqlite
   evplan serve --host 0.0.0.0 --port 8080 --db data/evplan.sqlite --api-key s3cret
 """
 
+#: Flag -> Settings field, for messages.
+_FLAGS = {
+    "db_path": "--db",
+    "api_key": "--api-key",
+    "max_body_bytes": "--max-body-mb",
+    "max_trace_points": "--max-trace-points",
+    "host": "--host",
+    "port": "--port",
+    "workers": "--workers",
+    "log_level": "--log-level",
+    "access_log": "--no-access-log",
+}
+
+
+def _default(name: str) -> str:
+    """``default X; $EVPLAN_Y`` of a settings field, for the help text."""
+    from api.core.config import Settings
+
+    value = Settings.default(name)
+    if name == "max_body_bytes":
+        value = f"{value / 2**20:g}"
+    return f"default {value}; ${Settings.environment_name(name)}"
+
 
 def add_arguments(parser) -> None:
-    parser.add_argument("--host", default="127.0.0.1", help="interface to bind (default 127.0.0.1)")
-    parser.add_argument("--port", type=int, default=8000, help="TCP port (default 8000)")
+    from api.core.config import Settings
+
+    parser.add_argument("--host", default=None, help=f"interface to bind ({_default('host')})")
+    parser.add_argument("--port", type=int, default=None, help=f"TCP port ({_default('port')})")
     parser.add_argument(
         "--db",
-        default=os.environ.get("EVPLAN_DB"),
-        help="SQLite database file, created if absent (default $EVPLAN_DB, else in memory)",
+        default=None,
+        help="SQLite database file, created if absent "
+        f"(${Settings.environment_name('db_path')}, else in memory)",
     )
     parser.add_argument(
         "--api-key",
-        default=os.environ.get("EVPLAN_API_KEY"),
-        help="require this key for writes (default $EVPLAN_API_KEY, else no key)",
+        default=None,
+        help=f"require this key for writes (${Settings.environment_name('api_key')}, else no key)",
     )
     parser.add_argument(
-        "--workers", type=int, default=1, help="worker processes (default 1; needs --db if > 1)"
+        "--workers",
+        type=int,
+        default=None,
+        help=f"worker processes, more than 1 needs --db ({_default('workers')})",
     )
     parser.add_argument(
-        "--max-body-mb", type=float, default=64.0, help="largest request body [MiB] (default 64)"
+        "--max-body-mb",
+        type=float,
+        default=None,
+        help=f"largest request body [MiB] ({_default('max_body_bytes')}, in bytes)",
     )
     parser.add_argument(
         "--max-trace-points",
         type=int,
-        default=200_000,
-        help="largest GNSS trace accepted [samples] (default 200000)",
+        default=None,
+        help=f"largest GNSS trace accepted [samples] ({_default('max_trace_points')})",
     )
     parser.add_argument(
         "--log-level",
-        default="info",
+        default=None,
         choices=["critical", "error", "warning", "info", "debug"],
-        help="uvicorn log level (default info)",
+        help=f"uvicorn log level ({_default('log_level')})",
     )
-    parser.add_argument("--no-access-log", action="store_true", help="do not log every request")
+    parser.add_argument(
+        "--no-access-log",
+        action="store_true",
+        default=None,
+        help=f"do not log every request (${Settings.environment_name('access_log')}=false)",
+    )
+
+
+def settings_from_args(args):
+    """The service settings: the flags given, then ``EVPLAN_*`` variables, then defaults.
+
+    Raises
+    ------
+    ValueError
+        A value out of range, naming the flag.
+    """
+    from pydantic import ValidationError
+
+    from api.core.config import Settings
+
+    given = {
+        "host": args.host,
+        "port": args.port,
+        "db_path": args.db,
+        "api_key": args.api_key,
+        "workers": args.workers,
+        "max_trace_points": args.max_trace_points,
+        "log_level": args.log_level,
+    }
+    if args.max_body_mb is not None:
+        if not args.max_body_mb > 0:
+            raise ValueError("--max-body-mb must be positive")
+        given["max_body_bytes"] = int(args.max_body_mb * 1024 * 1024)
+    if args.no_access_log:
+        given["access_log"] = False
+    try:
+        return Settings.from_environment(**{k: v for k, v in given.items() if v is not None})
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        msg = err["msg"].removeprefix("Value error, ")
+        if not err["loc"]:
+            raise ValueError(msg) from None
+        name = str(err["loc"][0])
+        flag = _FLAGS.get(name, name)
+        raise ValueError(f"{flag} (or ${Settings.environment_name(name)}): {msg}") from None
 
 
 def app_from_env():
-    """Application factory for uvicorn workers: settings come from environment variables."""
+    """Application factory for uvicorn workers: the settings come from the environment."""
     from api.app import create_app
+    from api.core.config import Settings
 
-    return create_app(
-        os.environ.get("EVPLAN_DB") or None,
-        api_key=os.environ.get("EVPLAN_API_KEY") or None,
-        max_body_bytes=int(os.environ.get("EVPLAN_MAX_BODY_BYTES", 64 * 1024 * 1024)),
-        max_trace_points=int(os.environ.get("EVPLAN_MAX_TRACE_POINTS", 200_000)),
-    )
+    return create_app(Settings.from_environment())
 
 
 def _best(module: str, fallback: str) -> str:
@@ -75,39 +150,24 @@ def _best(module: str, fallback: str) -> str:
 def run(args) -> int:
     import uvicorn
 
-    if not 0 < args.port < 65536:
-        raise ValueError(f"--port must be in 1-65535, got {args.port}")
-    if args.workers < 1:
-        raise ValueError(f"--workers must be at least 1, got {args.workers}")
-    if args.max_body_mb <= 0:
-        raise ValueError("--max-body-mb must be positive")
-    if args.max_trace_points < 2:
-        raise ValueError("--max-trace-points must be at least 2")
-    if args.api_key is not None and args.api_key == "":
-        args.api_key = None
-    if args.workers > 1 and not args.db:
-        raise ValueError("--workers > 1 needs --db: workers cannot share an in-memory database")
-    if args.db:
+    settings = settings_from_args(args)
+    if settings.db_path:
         from pathlib import Path
 
-        parent = Path(args.db).resolve().parent
+        parent = Path(settings.db_path).resolve().parent
         if not parent.is_dir():
             raise FileNotFoundError(f"--db: directory does not exist: {parent}")
-
-    # Workers (separate processes) build the app from the environment, so pass settings there.
-    os.environ["EVPLAN_DB"] = args.db or ""
-    os.environ["EVPLAN_API_KEY"] = args.api_key or ""
-    os.environ["EVPLAN_MAX_BODY_BYTES"] = str(int(args.max_body_mb * 1024 * 1024))
-    os.environ["EVPLAN_MAX_TRACE_POINTS"] = str(args.max_trace_points)
+    # Workers (separate processes) build the app from the environment: pass the settings there.
+    os.environ.update(settings.to_environment())
     uvicorn.run(
         "api.commands.serve:app_from_env",
         factory=True,
-        host=args.host,
-        port=args.port,
-        workers=args.workers,
+        host=settings.host,
+        port=settings.port,
+        workers=settings.workers,
         loop=_best("uvloop", "asyncio"),
         http=_best("httptools", "h11"),
-        log_level=args.log_level,
-        access_log=not args.no_access_log,
+        log_level=settings.log_level,
+        access_log=settings.access_log,
     )
     return 0

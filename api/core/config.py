@@ -82,7 +82,8 @@ class Settings(BaseSettings):
     def _workers_share_a_file(self):
         if self.workers > 1 and self.db_path is None:
             raise ValueError(
-                "workers > 1 needs db_path: workers cannot share an in-memory database"
+                "workers > 1 needs a database file (db_path: evplan serve --db, EVPLAN_DB): "
+                "workers cannot share an in-memory database"
             )
         return self
 

@@ -1,0 +1,117 @@
+"""Long work runs off the event loop: a real uvicorn server on loopback answers ``/healthz``
+while a slow route query, estimate or calibration is being computed.
+
+The server runs in a thread of the test process so that the library call behind each
+operation can be slowed down (it sleeps in the worker thread before doing its work); the
+requests go over HTTP with httpx, as in tests/api/test_server.py.
+"""
+
+from __future__ import annotations
+
+import socket
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+
+import httpx
+import pytest
+import uvicorn
+
+from api.app import create_app
+from tests.api.test_app import calibration_request, one_terrain, small_network, straight_trace
+
+SLOW_S = 2.0
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture
+def server():
+    """A uvicorn server of a fresh app on 127.0.0.1, in a thread; yields its base URL."""
+    port = _free_port()
+    config = uvicorn.Config(
+        create_app(None), host="127.0.0.1", port=port, log_level="warning", lifespan="off"
+    )
+    srv = uvicorn.Server(config)
+    thread = threading.Thread(target=srv.run, daemon=True)
+    thread.start()
+    deadline = time.monotonic() + 30
+    while not srv.started:
+        if not thread.is_alive() or time.monotonic() > deadline:
+            raise RuntimeError("the server did not start")
+        time.sleep(0.05)
+    try:
+        yield f"http://127.0.0.1:{port}"
+    finally:
+        srv.should_exit = True
+        thread.join(10)
+
+
+def _slowed(monkeypatch, module, name: str) -> threading.Event:
+    """Make ``module.name`` sleep SLOW_S before its work; the event is set once it is inside."""
+    original = getattr(module, name)
+    inside = threading.Event()
+
+    def slow(*args, **kwargs):
+        inside.set()
+        time.sleep(SLOW_S)
+        return original(*args, **kwargs)
+
+    monkeypatch.setattr(module, name, slow)
+    return inside
+
+
+def _operations():
+    import energy_model.identification
+    import energy_model.trip_energy
+    import planner
+
+    route = {"network_id": "farm", "vehicle_id": "ute", "origin": "A", "destination": "F"}
+    estimate = {"trace": straight_trace(100), "vehicle_id": "one", "include_series": False}
+    return {
+        "route": (planner, "plan", "/v1/routes", route),
+        "estimate": (energy_model.trip_energy, "estimate_trip_energy", "/v1/estimates", estimate),
+        "calibration": (
+            energy_model.identification,
+            "identify_parameters",
+            "/v1/calibrations",
+            calibration_request(),
+        ),
+    }
+
+
+@pytest.mark.parametrize("operation", ["route", "estimate", "calibration"])
+def test_health_answers_while_a_slow_operation_runs(server, monkeypatch, operation):
+    from tests.api.test_app import vehicle
+
+    module, name, path, body = _operations()[operation]
+    with httpx.Client(base_url=server, timeout=30) as c:
+        assert c.put("/v1/networks/farm", json=small_network()).status_code == 201
+        assert c.put("/v1/vehicles/ute", json=vehicle()).status_code == 201
+        assert c.put("/v1/vehicles/one", json=one_terrain()).status_code == 201
+        assert c.post(path, json=body).status_code == 200  # warm: imports, compiled kernels
+    inside = _slowed(monkeypatch, module, name)
+    done = {}
+
+    def slow_request():
+        r = httpx.post(server + path, json=body, timeout=30)
+        done["slow"] = time.monotonic()
+        return r
+
+    with ThreadPoolExecutor(1) as pool, httpx.Client(base_url=server, timeout=30) as c:
+        slow = pool.submit(slow_request)
+        assert inside.wait(10), "the slow operation never started"
+        started = time.monotonic()
+        health = c.get("/healthz")
+        done["health"] = time.monotonic()
+        assert health.status_code == 200 and health.json()["status"] == "ok"
+        # the health check came back while the slow operation was still being computed
+        assert not slow.done()
+        r = slow.result(30)
+    assert r.status_code == 200, r.text
+    assert done["health"] < done["slow"]
+    assert done["health"] - started < SLOW_S / 4  # not queued behind the slow one
