@@ -36,10 +36,6 @@ it.
 """
 
 
-#: ``TripEstimate.q_rule`` -> the output's ``q_rule``, as in the HTTP API's estimate.
-_Q_RULES = {"given": "given", "noise": "noise", "reference": "speed", "none": "none"}
-
-
 def add_arguments(parser) -> None:
     parser.add_argument("trace", metavar="TRACE", help="trace file (CSV, GPX or NMEA; .gz ok)")
     parser.add_argument(
@@ -110,6 +106,7 @@ def load_vehicle(path, terrain=None):
 def run(args) -> int:
     import math
 
+    from api.services.estimates import Q_RULES
     from energy_model.io import read_trace
     from energy_model.trip_energy import MOTIVES_SETTINGS, estimate_trip_energy
 
@@ -170,7 +167,7 @@ def run(args) -> int:
         "duration_s": est.duration_s,
         "distance_m": est.distance_m,
         "Q": est.Q,
-        "q_rule": _Q_RULES.get(getattr(est, "q_rule", "given"), "given"),
+        "q_rule": Q_RULES[est.q_rule],  # as in the HTTP API's estimate
         "noise_sigma_m": noise,
         "speed_scale": options.get("speed_scale", 1.0),
         "points": len(trace),

@@ -46,13 +46,6 @@ def _read_json(path: Path, what: str):
         raise ValueError(f"{path}: cannot read {what} file: {exc}") from None
 
 
-def _loc(loc) -> str:
-    out = ""
-    for part in loc:
-        out += f"[{part}]" if isinstance(part, int) else ("." if out else "") + str(part)
-    return out
-
-
 def load_query(query_path, network_path=None):
     """Read a query file and its network; return ``(query dict without network, Network)``.
 
@@ -60,6 +53,7 @@ def load_query(query_path, network_path=None):
     """
     from pydantic import ValidationError
 
+    from energy_model.checks import format_location
     from planner import load_network
     from planner.errors import PlannerError
     from planner.models import Query
@@ -90,7 +84,7 @@ def load_query(query_path, network_path=None):
     except ValidationError as exc:
         err = exc.errors()[0]
         msg = err["msg"].removeprefix("Value error, ")
-        raise ValueError(f"{qpath}: {_loc(err['loc'])}: {msg}") from None
+        raise ValueError(f"{qpath}: {format_location(err['loc'])}: {msg}") from None
     try:
         network = load_network(source)
     except PlannerError as exc:
