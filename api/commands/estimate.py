@@ -93,9 +93,12 @@ def load_vehicle(path, terrain=None):
         The vehicle, the terrain label of its ``Kt`` to use, and the calibration's
         ``gnss_speed_scale`` (None for a bare vehicle).
     """
-    from energy_model.vehicle import UnknownTerrainError, read_vehicle_file
+    from energy_model.vehicle import UnknownTerrainError, VehicleError, read_vehicle_file
 
-    vehicle, scale = read_vehicle_file(path)
+    try:
+        vehicle, scale = read_vehicle_file(path)
+    except VehicleError as err:
+        raise ValueError(f"--vehicle: {err}") from None
     try:
         terrain = vehicle.single_terrain(terrain)
     except UnknownTerrainError as err:

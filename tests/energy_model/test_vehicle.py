@@ -394,3 +394,29 @@ def test_calibrated_vehicle_drives_the_planner_and_trip_energy(calibrated):
     assert_allclose(est.energy_wh, measured.sum() / 3600.0, rtol=0.02)
     again = estimate_trip_energy(trace, vehicle.model_dump(), method="can_speed")
     assert again.energy_wh == est.energy_wh
+
+
+@pytest.mark.parametrize(
+    "field, value",
+    [("Km", True), ("Kv", "0.5"), ("mass_kg", "2000"), ("regen_efficiency", False)],
+)
+def test_numbers_are_numbers(field, value):
+    """A boolean or a numeric string is not a number: the field is named, nothing coerced."""
+    data = {
+        "Km": 1e-4,
+        "Kv": 0.5,
+        "Kt": {"road": 300.0},
+        "mass_kg": 2000.0,
+        "drivetrain_efficiency": 0.9,
+        field: value,
+    }
+    with pytest.raises(VehicleError) as info:
+        parse_vehicle(data)
+    assert info.value.field == f"vehicle.{field}"
+
+
+def test_kt_force_is_a_number():
+    data = {"Km": 0, "Kv": 0, "Kt": {"road": True}, "mass_kg": 1, "drivetrain_efficiency": 1}
+    with pytest.raises(VehicleError) as info:
+        parse_vehicle(data)
+    assert info.value.field == "vehicle.Kt.road"
