@@ -380,7 +380,7 @@ def validate_motives(
                 vehicles["both"] = calibrate(
                     [traces[i] for i in train] + lab_units, grade_window_m=grade_window_m
                 ).vehicle
-                fold_settings[-1]["vehicle_both"] = vehicles["both"].to_dict()
+                fold_settings[-1]["vehicle_both"] = vehicles["both"].model_dump()
             for src, veh in vehicles.items():
                 src_pred[src]["can_speed"][test] = energies(kin_can, veh, "can_speed", test)
                 src_pred[src]["gnss_proposed"][test] = predict(kin_prop, s_prop, "proposed", veh)
