@@ -13,7 +13,9 @@ Steps, all in one run:
 3. the service: ``evplan serve`` (uvicorn, uvloop/httptools when installed) in a subprocess on
    127.0.0.1 with a fresh SQLite file; the network is stored once with ``PUT
    /v1/networks/grid`` and the vehicle with ``PUT /v1/vehicles/ref``; every request is
-   ``{"network_id": "grid", "vehicle_id": "ref", "origin", "destination", "objective"}``;
+   ``{"network_id": "grid", "vehicle_id": "ref", "origin", "destination", "objective"}``,
+   validated and routed by FastAPI like any other and planned in a worker thread (the event
+   loop never runs the search), so the figures include that thread hand-off;
 4. a load generator (asyncio, keep-alive connections, pre-encoded requests) sends the same
    queries with ``--concurrency`` requests in flight, then one at a time.
 

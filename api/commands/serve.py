@@ -47,7 +47,9 @@ def _default(name: str) -> str:
 
 
 def add_arguments(parser) -> None:
-    from api.core.config import Settings
+    from typing import get_args
+
+    from api.core.config import LogLevel, Settings
 
     parser.add_argument("--host", default=None, help=f"interface to bind ({_default('host')})")
     parser.add_argument("--port", type=int, default=None, help=f"TCP port ({_default('port')})")
@@ -83,7 +85,7 @@ def add_arguments(parser) -> None:
     parser.add_argument(
         "--log-level",
         default=None,
-        choices=["critical", "error", "warning", "info", "debug"],
+        choices=list(get_args(LogLevel)),
         help=f"uvicorn log level ({_default('log_level')})",
     )
     parser.add_argument(

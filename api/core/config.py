@@ -15,7 +15,7 @@ from typing import Literal
 from pydantic import AliasChoices, Field, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
-__all__ = ["API_VERSION", "ENV_PREFIX", "Settings"]
+__all__ = ["API_VERSION", "ENV_PREFIX", "LogLevel", "Settings"]
 
 API_VERSION = "1.0.0"
 """Version of the HTTP API (the ``/v1`` paths), reported by ``/healthz`` and OpenAPI."""
