@@ -73,6 +73,20 @@ def document_router(
         "list": f"List the stored {kind.collection}",
         **(summaries or {}),
     }
+    dependents = "".join(f" and its {d}" for d in kind.dependents)
+    descriptions = {
+        "put": f"Validate and store a {what} (200 replaced, 201 created); the ETag header is "
+        'its new version. `If-Match: "<version>"` replaces only that version and '
+        "`If-None-Match: *` creates only (412 otherwise); the check and the write are one "
+        "transaction.",
+        "get": f"The stored {what} with its version (also as the ETag header); 304 when "
+        "If-None-Match matches.",
+        "delete": f"Delete a {what}{dependents} (one transaction). With "
+        '`If-Match: "<version>"` only that version is deleted (412 otherwise, also when it '
+        "is absent); `If-Match: *` needs it to exist.",
+        "list": f"One page of the stored {kind.collection}, ordered by id"
+        + ("." if kind.list_bodies else ", without their bodies."),
+    }
     router = APIRouter(prefix=f"/v1/{kind.collection}", tags=[kind.collection])
     id_path = "/{" + kind.id_name + "}"
     body_model = kind.model
@@ -90,6 +104,7 @@ def document_router(
         },
         dependencies=[WriteAccess],
         summary=summaries["put"],
+        description=descriptions["put"],
         name=f"put_{what}",
     )
     def put_document(
@@ -117,6 +132,7 @@ def document_router(
             **error_responses(404, 413, 422),
         },
         summary=summaries["get"],
+        description=descriptions["get"],
         name=f"get_{what}",
     )
     def get_document(
@@ -137,6 +153,7 @@ def document_router(
         responses=error_responses(401, 404, 412, 413, 422),
         dependencies=[WriteAccess],
         summary=summaries["delete"],
+        description=descriptions["delete"],
         name=f"delete_{what}",
     )
     def delete_document(
@@ -152,6 +169,7 @@ def document_router(
         response_model=page_model,
         responses=error_responses(404, 413, 422),
         summary=summaries["list"],
+        description=descriptions["list"],
         name=f"list_{kind.collection}",
     )
     def list_documents(

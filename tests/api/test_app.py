@@ -696,7 +696,7 @@ def test_oversized_route_request_is_413():
         assert r.status_code == 413
 
 
-def _monitored_drives():
+def monitored_drives():
     """Three 1 Hz drives with speed swings and measured battery power of a known vehicle."""
     from energy_model.power import battery_power
     from energy_model.vehicle import Vehicle
@@ -727,7 +727,7 @@ def test_calibration_from_series_equals_library_and_stores(client):
     from energy_model.calibration import calibrate
     from energy_model.trace import Trace
 
-    drives = _monitored_drives()
+    drives = monitored_drives()
     body = {
         "series": drives,
         "terrain": "haul_road",
@@ -758,7 +758,7 @@ def test_calibration_from_series_equals_library_and_stores(client):
 
 
 def test_bad_series_calibrations(client):
-    drives = _monitored_drives()
+    drives = monitored_drives()
     r = client.post("/v1/calibrations", json={"series": drives})
     assert r.status_code == 422 and "series needs vehicle" in errors_of(r)[0]["msg"]
     no_power = [{k: v for k, v in d.items() if k != "power_w"} for d in drives]

@@ -18,7 +18,13 @@ import pytest
 import uvicorn
 
 from api.app import create_app
-from tests.api.test_app import calibration_request, one_terrain, small_network, straight_trace
+from tests.api.test_app import (
+    calibration_request,
+    one_terrain,
+    small_network,
+    straight_trace,
+    vehicle,
+)
 
 SLOW_S = 2.0
 
@@ -86,8 +92,6 @@ def _operations():
 
 @pytest.mark.parametrize("operation", ["route", "estimate", "calibration"])
 def test_health_answers_while_a_slow_operation_runs(server, monkeypatch, operation):
-    from tests.api.test_app import vehicle
-
     module, name, path, body = _operations()[operation]
     with httpx.Client(base_url=server, timeout=30) as c:
         assert c.put("/v1/networks/farm", json=small_network()).status_code == 201
