@@ -106,6 +106,39 @@ class IdentificationResult:
             raise ValueError(f"terrain {terrain!r} was not in the fit; known: {sorted(self.Kt)}")
         return TractiveModel(Km=self.Km, Kv=self.Kv, Kt=self.Kt[key])
 
+    def vehicle(self, *, mass_kg, drivetrain_efficiency, **fields):
+        """The identified ``Km``, ``Kv`` and ``Kt`` per terrain as a vehicle.
+
+        What the trials cannot identify is given: ``mass_kg`` [kg], ``drivetrain_efficiency``
+        [-], and optionally any other field of :class:`~energy_model.vehicle.Vehicle`
+        (``regen_efficiency``, ``auxiliary_power_w``, ``cruise_speed_mps``, ``battery``,
+        ``name``); their defaults are the vehicle's.
+
+        Returns
+        -------
+        energy_model.vehicle.Vehicle
+
+        Raises
+        ------
+        energy_model.vehicle.VehicleError
+            A field is out of bounds (an identified ``Kt`` below 0 included).
+        """
+        from .vehicle import parse_vehicle
+
+        clash = sorted({"Km", "Kv", "Kt"} & set(fields))
+        if clash:
+            raise ValueError(f"{', '.join(clash)} come from the fit; do not give them")
+        return parse_vehicle(
+            {
+                "Km": float(self.Km),
+                "Kv": float(self.Kv),
+                "Kt": {str(k): float(v) for k, v in self.Kt.items()},
+                "mass_kg": mass_kg,
+                "drivetrain_efficiency": drivetrain_efficiency,
+                **fields,
+            }
+        )
+
 
 def _vector(name: str, values) -> np.ndarray:
     try:

@@ -4,7 +4,8 @@ observations and the planner's per-edge energy.
 The thesis model (Eq. 3.2) holds for steady motion on flat ground. Real driving adds the
 inertial force ``m*a``, the grade force ``m*g*sin(theta)``, the payload, regeneration while
 braking and the auxiliary load. With every force referred to the battery through the
-drivetrain efficiency ``eta`` (as ``Kv`` and ``Kt`` already are, ``method.md`` section 1):
+drivetrain efficiency ``eta`` (as ``Kv`` and ``Kt`` already are, Eq. 2.1-2.5 and 3.2 of
+the thesis; :mod:`energy_model.tractive`):
 
     F = Kv*v^2 + Kt[terrain]*(m/mass_kg)*cos(theta)
         + (m*g*sin(theta) + k_r*m*a) / eta                                   [N]
@@ -208,7 +209,10 @@ def unbiased_battery_power(
     payload_kg=0.0,
     terrain=None,
 ):
-    """Battery power with the speed-noise bias removed (Hermite correction, method.md 2).
+    """Battery power with the speed-noise bias removed (Hermite correction of Eq. 3.3-3.5).
+
+    The bias of Eq. 3.3-3.5 of the thesis (:func:`energy_model.statistics.unbiased_power`)
+    removed term by term.
 
     With ``vh = v + e``, ``e ~ N(0, sigma_v^2)`` and ``K`` the speed-independent part of the
     drive force, ``P = Km*Kv^2*v^4 + Kv*v^3 + 2*Km*Kv*K*v^2 + K*v + Km*K^2``. Each power of

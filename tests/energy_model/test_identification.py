@@ -285,3 +285,32 @@ def test_fit_does_not_depend_on_trial_order():
         assert_allclose([lo2, hi2], [lo, hi], rtol=1e-5)
     # residuals agree to 1e-6 W (the optimum is located to about 1e-8 relative)
     assert_allclose(shuffled.residuals_w, base.residuals_w[perm], rtol=0, atol=1e-6)
+
+
+def test_identified_vehicle_is_the_one_vehicle():
+    """identify -> vehicle -> power: the vehicle reproduces the identified model per terrain."""
+    from energy_model.vehicle import Vehicle, VehicleError
+
+    truth = {"Km": 0.8, "Kv": 1.7, "Kt": {"grass": 9.0, "gravel": 7.5}}
+    speeds, powers, terrains = [], [], []
+    for terrain, kt in truth["Kt"].items():
+        for v in (0.3, 0.5, 0.8, 1.1):
+            f = truth["Kv"] * v * v + kt
+            speeds.append(v)
+            powers.append(truth["Km"] * f * f + f * v)
+            terrains.append(terrain)
+    fit = identify_parameters(speeds, powers, terrains)
+    vehicle = fit.vehicle(mass_kg=50.0, drivetrain_efficiency=0.7, regen_efficiency=0.4)
+    assert isinstance(vehicle, Vehicle)
+    assert vehicle.regen_efficiency == 0.4 and vehicle.auxiliary_power_w == 0.0
+    for terrain in truth["Kt"]:
+        np.testing.assert_allclose(
+            vehicle.tractive(terrain).power(np.array(speeds)),
+            fit.model(terrain).power(np.array(speeds)),
+            rtol=1e-12,
+        )
+        np.testing.assert_allclose(vehicle.kt(terrain), truth["Kt"][terrain], rtol=1e-6)
+    with pytest.raises(ValueError, match="Km"):
+        fit.vehicle(mass_kg=50.0, drivetrain_efficiency=0.7, Km=1.0)
+    with pytest.raises(VehicleError, match="vehicle.mass_kg"):
+        fit.vehicle(mass_kg=-1.0, drivetrain_efficiency=0.7)
