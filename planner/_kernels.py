@@ -12,7 +12,7 @@ import numpy as np
 from numba import njit
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _heap_push(hk, hv, size, key, val):
     i = size
     hk[i] = key
@@ -27,7 +27,7 @@ def _heap_push(hk, hv, size, key, val):
     return size + 1
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _heap_pop(hk, hv, size):
     key = hk[0]
     val = hv[0]
@@ -51,7 +51,7 @@ def _heap_pop(hk, hv, size):
     return key, val, size
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def reverse_dijkstra(in_indptr, in_edges, edge_source, weight, dest, n):
     """Cost to go to ``dest`` over non-negative ``weight`` per edge.
 
@@ -93,7 +93,7 @@ def reverse_dijkstra(in_indptr, in_edges, edge_source, weight, dest, n):
     return dist, next_edge, order[:k]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def reverse_dijkstra_multi(in_indptr, in_edges, edge_source, weight, init, n):
     """Cost to go to the cheapest of several targets, target ``c`` costing ``init[c]`` on
     arrival (``inf`` for non-targets): ``min_c dist(v, c) + init[c]``."""
@@ -121,7 +121,7 @@ def reverse_dijkstra_multi(in_indptr, in_edges, edge_source, weight, init, n):
     return dist
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def reverse_lex_spfa(in_indptr, in_edges, edge_source, edge_target, w1, w2, dest, n, tol):
     """Lexicographic cost to go ``(sum w1, sum w2)`` to ``dest``, ``w1`` possibly negative.
 
@@ -177,7 +177,7 @@ def reverse_lex_spfa(in_indptr, in_edges, edge_source, edge_target, w1, w2, dest
     return d1, d2, next_edge, True
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def reverse_lex_dijkstra(in_indptr, in_edges, edge_source, w1, w2, dest, n, tol, stop_at):
     """Lexicographic cost to go ``(sum w1, sum w2)`` to ``dest`` for ``w1 >= 0`` (reduced
     costs), ``w1`` within ``tol`` counted equal. Stops once ``stop_at`` is settled (-1: never).
@@ -215,7 +215,7 @@ def reverse_lex_dijkstra(in_indptr, in_edges, edge_source, w1, w2, dest, n, tol,
     return d1, d2, next_edge
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def tree_requirements(next_edge, edge_target, e, dest, smin, cap, n):
     """Along the tree of ``next_edge`` towards ``dest``: per node the least SoC needed to
     follow the tree path without charging (``req``, inf if impossible), the most SoC at which
@@ -265,7 +265,7 @@ def tree_requirements(next_edge, edge_target, e, dest, smin, cap, n):
     return req, top, tot
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def least_start_requirement(in_indptr, in_edges, edge_source, e, is_charger, dest, smin, cap, n):
     """Least SoC at each node from which ``dest`` is reachable with charging allowed.
 
@@ -313,7 +313,7 @@ def least_start_requirement(in_indptr, in_edges, edge_source, e, is_charger, des
     return need
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def reverse_astar(in_indptr, in_edges, edge_source, weight, dest, origin, x, y, scale, n):
     """Reverse A* from ``dest`` until ``origin`` is settled, with the consistent bound
     ``scale * |p(v) - p(origin)|`` (``scale`` [s/m] no more than any edge's time per metre of

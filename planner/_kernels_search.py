@@ -46,7 +46,7 @@ from .label_table import (
 INF = np.inf
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _seg(ch_s, ch_p, k, x0, x1):
     s0 = ch_s[k]
     s1 = ch_s[k + 1]
@@ -60,7 +60,7 @@ def _seg(ch_s, ch_p, k, x0, x1):
     return 3600.0 * math.log(pb / pa) / slope
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _phi(cid, s, ch_const, ch_pw, ch_ptr, ch_s, ch_p, ch_phi):
     if ch_const[cid]:
         return s * 3600.0 / ch_pw[cid]
@@ -76,7 +76,7 @@ def _phi(cid, s, ch_const, ch_pw, ch_ptr, ch_s, ch_p, ch_phi):
     return ch_phi[k] + _seg(ch_s, ch_p, k, ch_s[k], s)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _ctime(cid, a, b, ch_const, ch_pw, ch_ptr, ch_s, ch_p, ch_phi):
     if b <= a:
         return 0.0
@@ -87,7 +87,7 @@ def _ctime(cid, a, b, ch_const, ch_pw, ch_ptr, ch_s, ch_p, ch_phi):
     )
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _power(cid, s, ch_const, ch_pw, ch_ptr, ch_s, ch_p):
     if ch_const[cid]:
         return ch_pw[cid]
@@ -104,7 +104,7 @@ def _power(cid, s, ch_const, ch_pw, ch_ptr, ch_s, ch_p):
     return ch_p[k] + f * (ch_p[k + 1] - ch_p[k])
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _dominates(L, a, b, energy_obj, tolE, node_cid, ch_const, ch_pw, ch_ptr, ch_s, ch_p, ch_phi):
     ta = L[a, LABEL_TIME]
     Da = L[a, LABEL_DRAWN]
@@ -166,7 +166,7 @@ def _dominates(L, a, b, energy_obj, tolE, node_cid, ch_const, ch_pw, ch_ptr, ch_
     return ta + c0 + (sup_a - inf_b) * rb <= tb + tol
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _grow2(A, need):
     if need < A.shape[0]:
         return A
@@ -175,7 +175,7 @@ def _grow2(A, need):
     return B
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _grow1(A, need):
     if need < A.shape[0]:
         return A
@@ -184,7 +184,7 @@ def _grow1(A, need):
     return B
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def label_search(
     n,
     out_indptr,
