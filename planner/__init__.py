@@ -25,6 +25,7 @@ _EXPORTS = {
     "load_network": "network",
     "Network": "network",
     "plan": "search",
+    "plan_many": "batch",
     "simulate_walk": "search",
     "charger_table": "search",
     "warm_up": "search",
