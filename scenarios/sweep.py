@@ -155,7 +155,7 @@ def _answer_row(answer, network) -> dict:
     }
 
 
-def compute_scenario(scenario: Scenario, progress: bool = True) -> ScenarioResult:
+def compute_scenario(scenario: Scenario, progress: bool = True, plan_fn=None) -> ScenarioResult:
     """Plan every combination of a loaded scenario (no files written).
 
     Parameters
@@ -164,6 +164,9 @@ def compute_scenario(scenario: Scenario, progress: bool = True) -> ScenarioResul
         What :func:`~scenarios.loading.load_scenario` returned.
     progress : bool, optional
         Show a progress bar on standard error (only when it is a terminal).
+    plan_fn : callable, optional
+        Called as ``plan_fn(query, network=network)`` instead of :func:`planner.plan`, once
+        per combination in order (:mod:`scenarios.distributed` answers from a cluster).
 
     Returns
     -------
@@ -208,7 +211,7 @@ def compute_scenario(scenario: Scenario, progress: bool = True) -> ScenarioResul
                 "payload_kg": payload,
             }
             try:
-                answer = plan(query, network=network)
+                answer = (plan_fn or plan)(query, network=network)
             except PlannerError as exc:
                 field_txt = f" ({exc.field})" if exc.field else ""
                 raise src.error(
@@ -239,7 +242,7 @@ def compute_scenario(scenario: Scenario, progress: bool = True) -> ScenarioResul
     return ScenarioResult(scenario=scenario, rows=rows, columns=columns, networks=networks)
 
 
-def run_scenario(path, out_dir=None, progress: bool = True) -> ScenarioResult:
+def run_scenario(path, out_dir=None, progress: bool = True, client=None) -> ScenarioResult:
     """Run a scenario file: plan every query for every combination of swept values.
 
     Parameters
@@ -251,6 +254,9 @@ def run_scenario(path, out_dir=None, progress: bool = True) -> ScenarioResult:
         needed. None: ``<scenario stem>_results`` in the current directory.
     progress : bool, optional
         Show a progress bar on standard error (only when it is a terminal).
+    client : distributed.Client, optional
+        Plan the combinations on this Dask cluster (:mod:`scenarios.distributed`); the rows
+        equal the serial run's, in the same order.
 
     Returns
     -------
@@ -263,7 +269,12 @@ def run_scenario(path, out_dir=None, progress: bool = True) -> ScenarioResult:
         When the scenario file is malformed (the message names the file, line and key).
     """
     scenario = load_scenario(path)
-    result = compute_scenario(scenario, progress=progress)
+    if client is not None:
+        from .distributed import compute_scenario_distributed
+
+        result = compute_scenario_distributed(scenario, client, progress=progress)
+    else:
+        result = compute_scenario(scenario, progress=progress)
     out = Path(out_dir) if out_dir is not None else Path.cwd() / f"{scenario.path.stem}_results"
     write_results(result, out)
     return result
