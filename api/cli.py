@@ -15,6 +15,8 @@ COMMANDS = {
     "route": "route",
     "scenario": "scenario",
     "serve": "serve",
+    "fleet": "fleet",
+    "route-batch": "route_batch",
 }
 
 

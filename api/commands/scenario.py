@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 import sys
 
+from .dask_options import add_cluster_arguments, cluster_client
+
 HELP = "run a what-if range study from a scenario file (TOML)"
 DESCRIPTION = """\
 Run a what-if range study described by a scenario file (TOML): a vehicle, a battery, a route
@@ -37,6 +39,7 @@ def add_arguments(parser) -> None:
         help="output directory (default: <file stem>_results in the current directory)",
     )
     run.add_argument("--quiet", action="store_true", help="no progress bar, no table")
+    add_cluster_arguments(run, local_default=False)  # plan on Dask: --scheduler / --workers
     run.add_argument(
         "--json", action="store_true", help="print the results table as one JSON object"
     )
@@ -97,7 +100,8 @@ def run(args) -> int:
         return 0
 
     progress = not args.quiet and not args.json
-    result = run_scenario(args.file, out_dir=args.out, progress=progress)
+    with cluster_client(args, local_default=False) as client:
+        result = run_scenario(args.file, out_dir=args.out, progress=progress, client=client)
     if args.json:
         payload = result.to_json()
         payload["files"] = {k: str(v) for k, v in result.files.items()}
