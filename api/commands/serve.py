@@ -10,9 +10,10 @@ Run the evplan HTTP API: route planning, stored networks and vehicles, GNSS ener
 estimates, calibrations and per-edge observations, versioned under /v1, with OpenAPI docs
 at /docs and a health check at /healthz.
 
-Stored documents persist in the SQLite file given by --db (or $EVPLAN_DB); without either,
-an in-memory database is used and everything is lost at exit. With --api-key (or
-$EVPLAN_API_KEY) every write needs the header "X-API-Key: KEY".
+Stored documents persist in the SQLite file given by --db (or $EVPLAN_DB), or in the
+PostgreSQL database of a URL --db postgresql://USER@HOST:PORT/DB, which several instances can
+share; without either, an in-memory database is used and everything is lost at exit. With
+--api-key (or $EVPLAN_API_KEY) every write needs the header "X-API-Key: KEY".
 
 Every option can also be set by an environment variable (shown with each option); an option
 given here wins over the environment.
@@ -153,7 +154,9 @@ def run(args) -> int:
     import uvicorn
 
     settings = settings_from_args(args)
-    if settings.db_path:
+    from api.core.store import is_postgres_url
+
+    if settings.db_path and not is_postgres_url(settings.db_path):
         from pathlib import Path
 
         parent = Path(settings.db_path).resolve().parent

@@ -1,20 +1,18 @@
-"""Persistence of networks, vehicles and observations: a small SQLite document repository.
-
-Documents are JSON text keyed by ``(kind, id)`` with a per-document ``version`` counter (1 on
-creation, +1 on every replacement) and a store-wide ``revision`` that never repeats, so a cache
-keyed by ``(id, revision)`` can never serve a deleted-and-recreated document's old content.
+"""The SQLite backend of the store: the embedded default, one file (or memory).
 
 Durability and concurrency:
 
 - one file, WAL journal, ``synchronous=FULL``: a committed write survives a crash or power loss,
   an interrupted one leaves no trace (every write is one transaction);
 - one connection per thread (``check_same_thread`` stays on), ``BEGIN IMMEDIATE`` for every
-  write so read-modify-write sequences (:meth:`Store.update`) are serialised across threads and
-  across processes, with a busy timeout instead of "database is locked" errors;
+  write so read-modify-write sequences (:meth:`SQLiteStore.update`) are serialised across
+  threads and across processes on one machine, with a busy timeout instead of "database is
+  locked" errors;
 - ``":memory:"`` (or ``None``) keeps everything in one shared connection guarded by a lock, for
   tests and throw-away servers.
 
-The class knows nothing of HTTP; :mod:`api.services` are its users in the service.
+The schema is migrated at opening (:mod:`api.core.store.migrations`). The class knows nothing
+of HTTP; :mod:`api.services` are its users in the service.
 """
 
 from __future__ import annotations
@@ -24,72 +22,34 @@ import sqlite3
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-__all__ = ["Document", "Store", "StoreError", "VersionConflict"]
+from .base import (
+    Document,
+    Store,
+    StoreError,
+    StoreUnavailable,
+    VersionConflict,
+    check_conditions,
+    check_page,
+)
+from .migrations import migrate_sqlite
 
-_SCHEMA = """
-CREATE TABLE IF NOT EXISTS documents (
-    kind        TEXT    NOT NULL,
-    id          TEXT    NOT NULL,
-    version     INTEGER NOT NULL,
-    revision    INTEGER NOT NULL,
-    body        TEXT    NOT NULL,
-    summary     TEXT    NOT NULL DEFAULT '{}',
-    created_at  REAL    NOT NULL,
-    updated_at  REAL    NOT NULL,
-    PRIMARY KEY (kind, id)
-);
-CREATE TABLE IF NOT EXISTS counters (
-    name  TEXT PRIMARY KEY,
-    value INTEGER NOT NULL
-);
-INSERT OR IGNORE INTO counters (name, value) VALUES ('revision', 0);
-"""
+__all__ = ["SQLiteStore", "VersionConflict"]
+
+#: sqlite3.OperationalError messages that mean "try again later", not a programming error.
+_TRANSIENT = ("locked", "busy", "unable to open", "disk i/o", "readonly", "full")
 
 
-class StoreError(RuntimeError):
-    """The database could not be opened or written."""
+def _transient(exc: sqlite3.Error) -> bool:
+    return isinstance(exc, sqlite3.OperationalError) and any(
+        word in str(exc).lower() for word in _TRANSIENT
+    )
 
 
-@dataclass(frozen=True)
-class Document:
-    """One stored document.
-
-    Attributes
-    ----------
-    kind, id : str
-        Collection (``"network"``, ``"vehicle"``, ``"observations"``) and key.
-    version : int
-        1 on creation, incremented by every replacement.
-    revision : int
-        Store-wide write counter at the last write; unique across all documents and deletions.
-    body : str
-        The document as JSON text.
-    summary : dict
-        Small metadata kept beside the body (listed without reading the body).
-    created_at, updated_at : float
-        Unix times [s].
-    """
-
-    kind: str
-    id: str
-    version: int
-    revision: int
-    body: str
-    summary: dict
-    created_at: float
-    updated_at: float
-
-    def json(self) -> Any:
-        """The body parsed from JSON."""
-        return json.loads(self.body)
-
-
-class Store:
-    """SQLite repository of JSON documents.
+class SQLiteStore(Store):
+    """SQLite repository of JSON documents (:class:`api.core.store.Store`).
 
     Parameters
     ----------
@@ -113,9 +73,14 @@ class Store:
             parent = Path(self.path).parent
             if not parent.is_dir():
                 raise StoreError(f"database directory does not exist: {parent}")
+        self.backend = "memory" if self._memory else "sqlite"
+        self.location = self.path
         conn = self._connect()
         with self._guard():
-            conn.executescript(_SCHEMA)
+            try:
+                self.schema_version = migrate_sqlite(conn, self.path)
+            except sqlite3.Error as exc:
+                raise StoreError(f"cannot migrate database {self.path}: {exc}") from exc
 
     # -- connections -----------------------------------------------------------------------
     def _open(self, check_same_thread: bool) -> sqlite3.Connection:
@@ -167,18 +132,34 @@ class Store:
     def _write(self, fn: Callable[[sqlite3.Connection], Any]) -> Any:
         with self._guard():
             conn = self._connect()
-            conn.execute("BEGIN IMMEDIATE")
+            try:
+                conn.execute("BEGIN IMMEDIATE")
+            except sqlite3.Error as exc:
+                raise self._unavailable(exc) from exc
             try:
                 result = fn(conn)
-            except BaseException:
-                conn.execute("ROLLBACK")
+                conn.execute("COMMIT")
+            except BaseException as exc:
+                if conn.in_transaction:
+                    conn.execute("ROLLBACK")
+                if isinstance(exc, sqlite3.Error) and _transient(exc):
+                    raise self._unavailable(exc) from exc
                 raise
-            conn.execute("COMMIT")
             return result
+
+    def _unavailable(self, exc: sqlite3.Error) -> StoreError:
+        if _transient(exc):
+            return StoreUnavailable(f"database {self.path} is unavailable: {exc}")
+        return StoreError(f"database {self.path}: {exc}")
 
     def _read(self, sql: str, params: tuple) -> list[tuple]:
         with self._guard():
-            return self._connect().execute(sql, params).fetchall()
+            try:
+                return self._connect().execute(sql, params).fetchall()
+            except sqlite3.Error as exc:
+                if _transient(exc):
+                    raise self._unavailable(exc) from exc
+                raise
 
     @staticmethod
     def _next_revision(conn: sqlite3.Connection) -> int:
@@ -188,26 +169,27 @@ class Store:
     @staticmethod
     def _put_locked(conn, kind, doc_id, body, summary) -> Document:
         now = time.time()
-        rev = Store._next_revision(conn)
+        rev = SQLiteStore._next_revision(conn)
         row = conn.execute(
             "SELECT version, created_at FROM documents WHERE kind = ? AND id = ?", (kind, doc_id)
         ).fetchone()
         summary_txt = json.dumps(summary or {})
+        size = len(body.encode("utf-8", "surrogatepass"))
         if row is None:
             version, created = 1, now
             conn.execute(
                 "INSERT INTO documents (kind, id, version, revision, body, summary, created_at,"
-                " updated_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
-                (kind, doc_id, version, rev, body, summary_txt, created, now),
+                " updated_at, body_bytes) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                (kind, doc_id, version, rev, body, summary_txt, created, now, size),
             )
         else:
             version, created = row[0] + 1, row[1]
             conn.execute(
                 "UPDATE documents SET version = ?, revision = ?, body = ?, summary = ?,"
-                " updated_at = ? WHERE kind = ? AND id = ?",
-                (version, rev, body, summary_txt, now, kind, doc_id),
+                " updated_at = ?, body_bytes = ? WHERE kind = ? AND id = ?",
+                (version, rev, body, summary_txt, now, size, kind, doc_id),
             )
-        return Document(kind, doc_id, version, rev, body, dict(summary or {}), created, now)
+        return Document(kind, doc_id, version, rev, body, dict(summary or {}), created, now, size)
 
     # -- public API ------------------------------------------------------------------------
     def put(
@@ -220,29 +202,7 @@ class Store:
         expected_version: int | None = None,
         precondition: Callable[[int], bool] | None = None,
     ) -> Document:
-        """Create or replace a document in one transaction.
-
-        Parameters
-        ----------
-        kind, doc_id : str
-            Collection and key.
-        body : str
-            JSON text of the document (stored as given).
-        summary : dict, optional
-            Small JSON-serialisable metadata kept beside the body.
-        expected_version : int, optional
-            Replace only if the stored version equals this (0: only if absent); otherwise
-            :class:`VersionConflict` is raised and nothing is written.
-        precondition : callable, optional
-            ``precondition(current_version) -> bool``, called inside the write transaction
-            with the stored version (0 when absent); ``False`` raises :class:`VersionConflict`
-            and nothing is written. Checked after ``expected_version``.
-
-        Returns
-        -------
-        Document
-            The stored document (``version == 1`` when it was created).
-        """
+        """Create or replace a document in one transaction (:meth:`Store.put`)."""
 
         def op(conn):
             self._check_locked(conn, kind, doc_id, expected_version, precondition)
@@ -259,10 +219,7 @@ class Store:
             "SELECT version FROM documents WHERE kind = ? AND id = ?", (kind, doc_id)
         ).fetchone()
         current = 0 if row is None else int(row[0])
-        if expected_version is not None and current != expected_version:
-            raise VersionConflict(kind, doc_id, expected_version, current)
-        if precondition is not None and not precondition(current):
-            raise VersionConflict(kind, doc_id, None, current)
+        check_conditions(kind, doc_id, current, expected_version, precondition)
         return current
 
     def update(
@@ -287,18 +244,23 @@ class Store:
     @staticmethod
     def _get_conn(conn, kind, doc_id) -> Document | None:
         row = conn.execute(
-            "SELECT version, revision, body, summary, created_at, updated_at FROM documents"
-            " WHERE kind = ? AND id = ?",
+            "SELECT version, revision, body, summary, created_at, updated_at, body_bytes"
+            " FROM documents WHERE kind = ? AND id = ?",
             (kind, doc_id),
         ).fetchone()
         if row is None:
             return None
-        return Document(kind, doc_id, row[0], row[1], row[2], json.loads(row[3]), row[4], row[5])
+        return Document(kind, doc_id, *row[:3], json.loads(row[3]), *row[4:])
 
     def get(self, kind: str, doc_id: str) -> Document | None:
         """The stored document, or ``None``."""
         with self._guard():
-            return self._get_conn(self._connect(), kind, doc_id)
+            try:
+                return self._get_conn(self._connect(), kind, doc_id)
+            except sqlite3.Error as exc:
+                if _transient(exc):
+                    raise self._unavailable(exc) from exc
+                raise
 
     def revision(self, kind: str, doc_id: str) -> int | None:
         """The document's store-wide revision without reading its body, or ``None``."""
@@ -375,67 +337,31 @@ class Store:
     def list(
         self, kind: str, *, limit: int = 50, offset: int = 0, bodies: bool = False
     ) -> tuple[list[Document], int]:
-        """One page of a collection, ordered by id.
-
-        Parameters
-        ----------
-        kind : str
-            Collection.
-        limit, offset : int
-            Page size and documents skipped.
-        bodies : bool
-            Read the bodies too (otherwise ``body == ""``).
-
-        Returns
-        -------
-        items : list of Document
-        total : int
-            Number of documents in the collection.
-        """
-        if limit < 0 or offset < 0:
-            raise ValueError("limit and offset must be non-negative")
+        """One page of a collection, ordered by id, and its total (:meth:`Store.list`)."""
+        check_page(limit, offset)
         with self._guard():
             conn = self._connect()
             # One read transaction so that the page and the total agree.
-            conn.execute("BEGIN")
             try:
-                total = conn.execute(
-                    "SELECT COUNT(*) FROM documents WHERE kind = ?", (kind,)
-                ).fetchone()[0]
-                body = "body" if bodies else "''"
-                rows = conn.execute(
-                    f"SELECT id, version, revision, {body}, summary, created_at, updated_at"
-                    " FROM documents WHERE kind = ? ORDER BY id LIMIT ? OFFSET ?",
-                    (kind, limit, offset),
-                ).fetchall()
-            finally:
-                conn.execute("COMMIT")
-        items = [Document(kind, r[0], r[1], r[2], r[3], json.loads(r[4]), r[5], r[6]) for r in rows]
+                conn.execute("BEGIN")
+                try:
+                    total = conn.execute(
+                        "SELECT COUNT(*) FROM documents WHERE kind = ?", (kind,)
+                    ).fetchone()[0]
+                    body = "body" if bodies else "''"
+                    rows = conn.execute(
+                        f"SELECT id, version, revision, {body}, summary, created_at, updated_at,"
+                        " body_bytes FROM documents WHERE kind = ? ORDER BY id LIMIT ? OFFSET ?",
+                        (kind, limit, offset),
+                    ).fetchall()
+                finally:
+                    conn.execute("COMMIT")
+            except sqlite3.Error as exc:
+                if _transient(exc):
+                    raise self._unavailable(exc) from exc
+                raise
+        items = [Document(kind, *r[:4], json.loads(r[4]), *r[5:]) for r in rows]
         return items, total
-
-
-class VersionConflict(StoreError):
-    """A write's ``expected_version`` or ``precondition`` did not hold.
-
-    Attributes
-    ----------
-    expected : int or None
-        The expected version (``None`` when a precondition failed).
-    current : int
-        The stored version at the time of the write (0: absent).
-    """
-
-    def __init__(self, kind: str, doc_id: str, expected: int | None, current: int):
-        self.kind = kind
-        self.id = doc_id
-        self.expected = expected
-        self.current = current
-        if expected is None:
-            state = "is absent" if current == 0 else f"is at version {current}"
-            msg = f"{kind} {doc_id!r} {state}: the write's precondition does not hold"
-        else:
-            msg = f"{kind} {doc_id!r} is at version {current}, not the expected {expected}"
-        super().__init__(msg)
 
 
 class _NullLock:
