@@ -21,6 +21,7 @@ _EXPORTS = {
     "Vehicle": "models",
     "Battery": "models",
     "ChargingStop": "models",
+    "Leg": "models",
     # network loading and planning
     "load_network": "network",
     "Network": "network",

@@ -22,12 +22,20 @@ __all__ = [
     "Vehicle",
     "Query",
     "ChargingStop",
+    "Leg",
     "Answer",
+    "MAX_VIA",
 ]
 
 
 MAX_ID_LENGTH = 200
 """Longest node id [characters]."""
+
+MAX_VIA = 100
+"""Most via stops of one job."""
+
+MAX_DWELL_S = 86_400.0
+"""Longest standing time at one via stop [s]."""
 
 
 class _Strict(BaseModel):
@@ -123,6 +131,31 @@ class Query(_Strict):
     destination: str = Field(min_length=1, max_length=MAX_ID_LENGTH)
     objective: Literal["time", "energy"] = "time"
     payload_kg: float = Field(0.0, ge=0, allow_inf_nan=False, description="Payload [kg]")
+    via: list[str] = Field(
+        default_factory=list,
+        max_length=MAX_VIA,
+        description="Node ids to visit in this order between origin and destination (a job)",
+    )
+    dwell_s: list[float] | None = Field(
+        None,
+        max_length=MAX_VIA,
+        description="Standing time at each via stop [s] (loading, dumping); 0 when absent",
+    )
+
+    @model_validator(mode="after")
+    def _via_ok(self):
+        for i, v in enumerate(self.via):
+            if not 1 <= len(v) <= MAX_ID_LENGTH:
+                raise ValueError(f"via[{i}]: a node id of 1 to {MAX_ID_LENGTH} characters")
+        if self.dwell_s is not None:
+            if len(self.dwell_s) != len(self.via):
+                raise ValueError(
+                    f"dwell_s: one value per via stop ({len(self.via)}), got {len(self.dwell_s)}"
+                )
+            for i, x in enumerate(self.dwell_s):
+                if not (x >= 0.0 and x <= MAX_DWELL_S):
+                    raise ValueError(f"dwell_s[{i}]: must lie in [0, {MAX_DWELL_S:g}] s, got {x}")
+        return self
 
 
 class ChargingStop(BaseModel):
@@ -131,6 +164,22 @@ class ChargingStop(BaseModel):
     duration_s: float = Field(description="Charging time [s]")
     soc_arrival: float
     soc_departure: float
+
+
+class Leg(BaseModel):
+    """One leg of a job: from a stop (or the origin) to the next stop (or the destination)."""
+
+    origin: str
+    destination: str
+    path: list[str]
+    charging_stops: list[ChargingStop] = Field(default_factory=list)
+    energy_wh: float = Field(
+        description="Energy drawn on the leg, its standing time at the end included [Wh]"
+    )
+    drive_time_s: float = Field(description="Drive time of the leg [s]")
+    charge_time_s: float = Field(description="Charging time on the leg [s]")
+    dwell_s: float = Field(description="Standing time at the leg's destination [s]")
+    soc_arrival: float = Field(description="SoC on arriving at the leg's destination [-]")
 
 
 class Answer(BaseModel):
@@ -144,6 +193,12 @@ class Answer(BaseModel):
     charge_time_s: float | None = None
     total_time_s: float | None = None
     soc_final: float | None = None
+    dwell_time_s: float | None = Field(
+        None, description="Standing time at the via stops [s] (jobs only; in total_time_s)"
+    )
+    legs: list[Leg] = Field(
+        default_factory=list, description="The legs of a job with via stops (empty without)"
+    )
     reason: str | None = None
     unreachable: bool | None = Field(
         None, description="When infeasible: True if no path exists at all, False if energy is short"

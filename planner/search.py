@@ -76,6 +76,7 @@ from ._kernels import (
 from ._kernels_search import label_search
 from .energy import ChargeCurve, edge_energy_wh, edge_time_s
 from .errors import NetworkFormatError, PlannerError
+from .jobs import layered_network
 from .label_table import (
     COMPLETION_ENERGY_TREE,
     COMPLETION_LABEL,
@@ -96,7 +97,7 @@ from .label_table import (
     STOP_PARENT,
     STOP_POS,
 )
-from .models import Answer, Battery, ChargingStop, Query
+from .models import Answer, Battery, ChargingStop, Leg, Query
 from .network import Network, load_network
 
 __all__ = ["plan", "CURVE_SPLITS", "simulate_walk"]
@@ -305,6 +306,7 @@ def simulate_walk(net: Network, energy_wh, time_s, chargers, battery: Battery, e
         "charged_wh": charged,
         "energy_wh": battery.soc_initial * C - s + charged,
         "s_end": s,
+        "edges": [int(k) for k in edges],
     }
 
 
@@ -994,6 +996,7 @@ def plan(query, network=None, *, observations=None, engine: str = "compiled") ->
         )
     o = net.index_of(q.origin, "origin")
     d = net.index_of(q.destination, "destination")
+    via = [net.index_of(v, f"via[{i}]") for i, v in enumerate(q.via)]
     e = edge_energy_wh(net, q.vehicle, q.payload_kg)
     if observations is not None:
         e = np.asarray(observations.apply(net, e, q.payload_kg), dtype=float)
@@ -1006,8 +1009,222 @@ def plan(query, network=None, *, observations=None, engine: str = "compiled") ->
         e.setflags(write=False)
     tau = edge_time_s(net, q.vehicle)
     chargers = charger_table(net, battery.capacity_wh)
+    if engine not in ("compiled", "python"):
+        raise NetworkFormatError(
+            f"engine: expected 'compiled' or 'python', got {engine!r}", field="engine"
+        )
+    if not via:
+        out = _plan_indexed(net, e, tau, chargers, battery, o, d, q.objective, engine)
+        if isinstance(out, Answer):
+            return out
+        sim, reason = out
+        return _answer_from_sim(net, sim, battery, sim["nodes"], reason)
+    dwell = list(q.dwell_s) if q.dwell_s is not None else [0.0] * len(via)
+    names = [q.origin, *q.via, q.destination]
+    C = battery.capacity_wh
+    aux_w = q.vehicle.auxiliary_power_w
+    # Standing never meets the charging cap; only a start above soc_max could, when the job
+    # begins with dwells at the origin: those are taken off the start SoC before the search.
+    lead = []
+    if battery.soc_initial > battery.soc_max:
+        while via and via[0] == o:
+            via.pop(0)
+            lead.append(dwell.pop(0))
+    if lead:
+        s_lead = [
+            battery.soc_initial * C - aux_w * sum(lead[:i]) / 3600.0 for i in range(len(lead) + 1)
+        ]
+        battery = battery.model_copy(update={"soc_initial": s_lead[-1] / C})
+    lc = layered_network(net, via, dwell, e, tau, chargers, aux_w, o, d)
+    out = _plan_indexed(
+        lc.net,
+        lc.energy_wh,
+        lc.time_s,
+        lc.chargers,
+        battery,
+        lc.origin,
+        lc.destination,
+        q.objective,
+        engine,
+    )
+    if isinstance(out, Answer) and not out.feasible:
+        reason = out.reason or ""
+        for j, name in enumerate((q.origin, q.destination)):
+            layer = 0 if j == 0 else len(via)
+            reason = reason.replace(repr(f"{name}#{layer}"), repr(name))
+        out.reason = reason + f" (job {' -> '.join(names)})"
+        return out
+    if isinstance(out, Answer):
+        # every remaining stop is the origin, which is the destination: standing only
+        ans = Answer(
+            feasible=True,
+            path=[q.origin],
+            energy_wh=0.0,
+            drive_time_s=0.0,
+            charge_time_s=0.0,
+            dwell_time_s=0.0,
+            total_time_s=0.0,
+            soc_final=battery.soc_initial,
+            reason="time-optimal (exact)" if q.objective == "time" else "energy-optimal (exact)",
+            legs=[],
+        )
+        sim_legs = [(q.origin, q.origin, [q.origin], d_s) for d_s in dwell]
+        s = battery.soc_initial * C
+        for org, dst, path, d_s in sim_legs:
+            e_d = aux_w * d_s / 3600.0
+            ans.legs.append(
+                Leg(
+                    origin=org,
+                    destination=dst,
+                    path=path,
+                    energy_wh=e_d,
+                    drive_time_s=0.0,
+                    charge_time_s=0.0,
+                    dwell_s=d_s,
+                    soc_arrival=s / C,
+                )
+            )
+            s -= e_d
+            ans.energy_wh += e_d
+            ans.dwell_time_s += d_s
+            ans.total_time_s += d_s
+        if s < battery.soc_min * C:
+            return Answer(
+                feasible=False,
+                unreachable=False,
+                extra_start_energy_wh=battery.soc_min * C - s,
+                reason=f"not enough energy: the auxiliaries drain the battery below its reserve"
+                f" while standing (job {' -> '.join(names)})",
+            )
+        ans.soc_final = s / C
+        ans.legs.append(
+            Leg(
+                origin=q.origin,
+                destination=q.destination,
+                path=[q.origin],
+                energy_wh=0.0,
+                drive_time_s=0.0,
+                charge_time_s=0.0,
+                dwell_s=0.0,
+                soc_arrival=s / C,
+            )
+        )
+    else:
+        sim, reason = out
+        ans = _job_answer(lc, sim, battery, dwell, reason)
+    if lead:
+        legs = [
+            Leg(
+                origin=q.origin,
+                destination=q.origin,
+                path=[q.origin],
+                energy_wh=s_lead[i] - s_lead[i + 1],
+                drive_time_s=0.0,
+                charge_time_s=0.0,
+                dwell_s=lead[i],
+                soc_arrival=s_lead[i] / C,
+            )
+            for i in range(len(lead))
+        ]
+        ans.legs = legs + ans.legs
+        ans.energy_wh += s_lead[0] - s_lead[-1]
+        ans.dwell_time_s += sum(lead)
+        ans.total_time_s += sum(lead)
+    return ans
+
+
+def _job_answer(lc, sim, battery, dwell, reason) -> Answer:
+    """The answer of a multi-stop job from the replay on its layered network."""
+    lay = lc.net
+    base = lay.base
+    C = battery.capacity_wh
+    names = base.node_ids
+    stops = [
+        ChargingStop(
+            node=names[lay.base_node(node)],
+            energy_wh=y - a,
+            duration_s=dt,
+            soc_arrival=a / C,
+            soc_departure=y / C,
+        )
+        for (_pos, node, a, y, dt) in sim["stops"]
+    ]
+    stop_at = {pos: st for (pos, *_rest), st in zip(sim["stops"], stops, strict=True)}
+    charge_at = {pos: rec[4] for pos, rec in ((r[0], r) for r in sim["stops"])}
+    edges = sim["edges"]
+    socs = sim["soc_wh"]
+    legs = []
+    leg = {
+        "path": [names[lay.base_node(sim["nodes"][0])]],
+        "stops": [],
+        "drive": 0.0,
+        "charge": 0.0,
+        "start": 0,
+    }
+    path = [leg["path"][0]]
+    dwell_total = 0.0
+    j = 0
+    for i, k in enumerate(edges):
+        if i in stop_at:
+            leg["stops"].append(stop_at[i])
+            leg["charge"] += charge_at[i]
+        if lay.is_dwell(k):
+            legs.append(_leg(leg, socs, i, C, dwell[j]))
+            dwell_total += dwell[j]
+            j += 1
+            leg = {
+                "path": [leg["path"][-1]],
+                "stops": [],
+                "drive": 0.0,
+                "charge": 0.0,
+                "start": i + 1,
+            }
+            continue
+        leg["drive"] += float(lc.time_s[k])
+        leg["path"].append(names[lay.base_node(int(lay.edge_target[k]))])
+        path.append(leg["path"][-1])
+    legs.append(_leg(leg, socs, len(edges), C, 0.0))
+    drive = sim["drive_time_s"] - dwell_total
+    return Answer(
+        feasible=True,
+        path=path,
+        charging_stops=stops,
+        energy_wh=sim["energy_wh"],
+        drive_time_s=drive,
+        charge_time_s=sim["charge_time_s"],
+        dwell_time_s=dwell_total,
+        total_time_s=drive + sim["charge_time_s"] + dwell_total,
+        soc_final=sim["s_end"] / C,
+        reason=reason,
+        legs=legs,
+    )
+
+
+def _leg(leg, socs, end, C, dwell_s) -> Leg:
+    # the leg ends on arriving at node ``end`` of the walk; its standing time there (a dwell
+    # edge ``end``) draws socs[end] - socs[end + 1]
+    s0, s1 = socs[leg["start"]], socs[end]
+    after = socs[end + 1] if end + 1 < len(socs) else s1
+    charged = sum(st.energy_wh for st in leg["stops"])
+    return Leg(
+        origin=leg["path"][0],
+        destination=leg["path"][-1],
+        path=leg["path"],
+        charging_stops=leg["stops"],
+        energy_wh=s0 - after + charged,
+        drive_time_s=leg["drive"],
+        charge_time_s=leg["charge"],
+        dwell_s=dwell_s,
+        soc_arrival=s1 / C,
+    )
+
+
+def _plan_indexed(net, e, tau, chargers, battery, o, d, objective, engine):
+    """Plan on indexed arrays: an infeasible or trivial :class:`Answer`, or ``(sim, reason)``
+    with ``sim`` the replay (:func:`simulate_walk`) of the chosen walk."""
     C = battery.capacity_wh
     s0, smin = battery.soc_initial * C, battery.soc_min * C
+    src, dst = net.node_ids[o], net.node_ids[d]
     if s0 < smin:
         return _infeasible_energy(
             net,
@@ -1022,7 +1239,7 @@ def plan(query, network=None, *, observations=None, engine: str = "compiled") ->
     if o == d:
         return Answer(
             feasible=True,
-            path=[q.origin],
+            path=[src],
             energy_wh=0.0,
             drive_time_s=0.0,
             charge_time_s=0.0,
@@ -1030,11 +1247,7 @@ def plan(query, network=None, *, observations=None, engine: str = "compiled") ->
             soc_final=battery.soc_initial,
             reason="origin is the destination",
         )
-    if engine not in ("compiled", "python"):
-        raise NetworkFormatError(
-            f"engine: expected 'compiled' or 'python', got {engine!r}", field="engine"
-        )
-    if q.objective == "time":
+    if objective == "time":
         # fastest path by reverse A*; if the battery carries it without charging, it is optimal
         cost, nxt = reverse_astar(
             net.in_indptr,
@@ -1051,7 +1264,7 @@ def plan(query, network=None, *, observations=None, engine: str = "compiled") ->
         if cost == _INF:
             return Answer(
                 feasible=False,
-                reason=f"unreachable: no path from {q.origin!r} to {q.destination!r}",
+                reason=f"unreachable: no path from {src!r} to {dst!r}",
                 unreachable=True,
             )
         edges, v, s, cap = [], o, s0, battery.soc_max * C
@@ -1065,17 +1278,17 @@ def plan(query, network=None, *, observations=None, engine: str = "compiled") ->
         if ok:
             sim = simulate_walk(net, e, tau, chargers, battery, edges, {})
             if sim["feasible"]:
-                return _answer_from_sim(net, sim, battery, sim["nodes"], "time-optimal (exact)")
-    search = LabelSearch(net, e, tau, chargers, battery, o, d, q.objective, engine)
+                return sim, "time-optimal (exact)"
+    search = LabelSearch(net, e, tau, chargers, battery, o, d, objective, engine)
     found = None
-    if q.objective == "energy":
+    if objective == "energy":
         search.prepare_energy(stop_at=o)
         if not search.neg_cycle and search.energy_tree_need[o] <= s0 <= search.energy_tree_top[o]:
             found = (None, 0.0, "energy")
     if found is None and not search.prepare():
         return Answer(
             feasible=False,
-            reason=f"unreachable: no path from {q.origin!r} to {q.destination!r}",
+            reason=f"unreachable: no path from {src!r} to {dst!r}",
             unreachable=True,
         )
     if found is None:
@@ -1094,7 +1307,7 @@ def plan(query, network=None, *, observations=None, engine: str = "compiled") ->
             v = int(net.edge_target[k])
         stops = {}
     sim = _repair_and_simulate(net, e, tau, chargers, battery, edges, stops)
-    reason = f"{q.objective}-optimal"
+    reason = f"{objective}-optimal"
     if any(not chargers[node].constant for (_p, node, _a, _y, _dt) in sim["stops"]):
         reason += (
             f" (curved chargers: charge split between consecutive curved stops chosen "
@@ -1102,7 +1315,7 @@ def plan(query, network=None, *, observations=None, engine: str = "compiled") ->
         )
     else:
         reason += " (exact)"
-    return _answer_from_sim(net, sim, battery, sim["nodes"], reason)
+    return sim, reason
 
 
 def _infeasible_energy(net, e, chargers, battery, o, d, why) -> Answer:
