@@ -45,6 +45,7 @@ __all__ = [
     "ARRIVAL_TOLERANCE",
     "feature_collection",
     "route_geojson",
+    "route_geojson_text",
     "wants_geojson",
 ]
 
@@ -369,3 +370,10 @@ def route_geojson(repository: Repository, req: RouteRequest, answer: Answer) -> 
         energy = np.asarray(observations.apply(net, energy, req.payload_kg), dtype=float)
     time_s = edge_time_s(net, vehicle)
     return feature_collection(net, energy, time_s, battery, answer, req.origin, req.destination)
+
+
+def route_geojson_text(repository: Repository, req: RouteRequest, answer: Answer) -> str:
+    """:func:`route_geojson` as JSON text (``NaN`` or infinity would raise)."""
+    import json
+
+    return json.dumps(route_geojson(repository, req, answer), allow_nan=False)
