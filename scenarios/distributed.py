@@ -73,6 +73,8 @@ def _queries(scenario: Scenario):
             "destination": q.destination,
             "objective": q.objective,
             "payload_kg": params.get("payload_kg", q.payload_kg),
+            "via": list(q.via),
+            "dwell_s": None if q.dwell_s is None else list(q.dwell_s),
         }
         items.append((nk, query))
     return items, networks

@@ -100,6 +100,8 @@ class ScenarioQuery:
     objective: str
     payload_kg: float
     loc: tuple = ()
+    via: tuple = ()
+    dwell_s: tuple | None = None
 
 
 def apply_network(data: dict, params: dict) -> dict:
@@ -401,6 +403,8 @@ def _queries(src: ScenarioText, spec: ScenarioFile) -> list[ScenarioQuery]:
             objective=q.objective,
             payload_kg=q.payload_kg,
             loc=("queries", i),
+            via=tuple(q.via),
+            dwell_s=None if q.dwell_s is None else tuple(q.dwell_s),
         )
         for i, q in enumerate(spec.queries)
     ]

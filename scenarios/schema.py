@@ -112,6 +112,8 @@ class QuerySection(_Section):
     destination: str = Field(min_length=1)
     objective: Literal["time", "energy"] = "time"
     payload_kg: float = Field(0.0, ge=0, description="Payload [kg]", **_FINITE)
+    via: list[str] = Field(default_factory=list, description="Stops visited in order (a job)")
+    dwell_s: list[float] | None = Field(None, description="Standing time per via stop [s]")
 
     @field_validator("origin", "destination", mode="before")
     @classmethod
@@ -119,6 +121,13 @@ class QuerySection(_Section):
         # Node ids are strings; the grid's are integers written as strings.
         if isinstance(value, int) and not isinstance(value, bool):
             return str(value)
+        return value
+
+    @field_validator("via", mode="before")
+    @classmethod
+    def _via_ids(cls, value):
+        if isinstance(value, list):
+            return [cls._node_id(v) for v in value]
         return value
 
 

@@ -209,6 +209,8 @@ def compute_scenario(scenario: Scenario, progress: bool = True, plan_fn=None) ->
                 "destination": q.destination,
                 "objective": q.objective,
                 "payload_kg": payload,
+                "via": list(q.via),
+                "dwell_s": None if q.dwell_s is None else list(q.dwell_s),
             }
             try:
                 answer = (plan_fn or plan)(query, network=network)

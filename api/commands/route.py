@@ -102,7 +102,8 @@ def _hms(seconds) -> str:
 def _print_answer(query: dict, answer, network) -> None:
     obj = query.get("objective", "time")
     payload = query.get("payload_kg", 0.0)
-    head = f"{query['origin']} -> {query['destination']} (objective {obj}, payload {payload:g} kg)"
+    stops = [query["origin"], *query.get("via", []), query["destination"]]
+    head = f"{' -> '.join(map(str, stops))} (objective {obj}, payload {payload:g} kg)"
     if not answer.feasible:
         print(f"{head}: no feasible route")
         if answer.reason:
@@ -128,6 +129,10 @@ def _print_answer(query: dict, answer, network) -> None:
     print(f"Energy drawn  {answer.energy_wh / 1000:.3f} kWh")
     print(f"Drive time    {_hms(answer.drive_time_s)}")
     print(f"Charge time   {_hms(answer.charge_time_s)}")
+    for leg in answer.legs:
+        print(f"Leg {leg.origin} -> {leg.destination}: drive {_hms(leg.drive_time_s)}, "
+              f"charge {_hms(leg.charge_time_s)}, dwell {_hms(leg.dwell_s)}, "
+              f"SoC on arrival {100 * leg.soc_arrival:.1f} %")  # fmt: skip
     print(f"Total time    {_hms(answer.total_time_s)}")
     print(f"Final SoC     {100 * answer.soc_final:.1f} %")
 

@@ -240,3 +240,56 @@ def test_standing_at_the_origin_above_soc_max_keeps_the_charge():
     assert_allclose(job["total_time_s"], ref["total_time_s"] + 360.0, rtol=1e-12)
     assert_allclose(job["legs"][0]["energy_wh"], lost, rtol=1e-12)
     assert_allclose(job["soc_final"], ref["soc_final"], rtol=1e-12)
+
+
+def test_job_through_the_scenario_file_and_the_command_line(tmp_path, capsys):
+    """The same job from a scenario file and from ``evplan route`` as from ``planner.plan``."""
+    import json
+
+    from api.cli import main
+    from scenarios import compute_scenario, load_scenario
+
+    q = line_job()
+    direct = planner.plan(q).model_dump()
+    (tmp_path / "net.json").write_text(json.dumps(q["network"]))
+    veh = q["vehicle"]
+    bat = q["battery"]
+    text = "\n".join(
+        [
+            'name = "haul cycle"',
+            "[vehicle]",
+            *(f"{k} = {v!r}" for k, v in veh.items() if k != "Kt"),
+            "Kt = { t = 3600.0 }",
+            "[battery]",
+            *(f"{k} = {v!r}" for k, v in bat.items()),
+            "[network]",
+            'file = "net.json"',
+            "[[queries]]",
+            'name = "cycle"',
+            'origin = "a"',
+            'destination = "a"',
+            'via = ["d", "c"]',
+            "dwell_s = [60.0, 30.0]",
+        ]
+    )
+    path = tmp_path / "job.toml"
+    path.write_text(text + "\n")
+    seen = []
+
+    def capture(query, network=None):
+        ans = planner.plan(query, network=network)
+        seen.append(ans.model_dump())
+        return ans
+
+    compute_scenario(load_scenario(path), progress=False, plan_fn=capture)
+    assert len(seen) == 1
+    assert seen[0]["legs"] == direct["legs"] and seen[0]["path"] == direct["path"]
+    qfile = tmp_path / "q.json"
+    qfile.write_text(json.dumps({**q, "network": "net.json"}))
+    assert main(["route", str(qfile), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["legs"] == direct["legs"]
+    assert_allclose(out["total_time_s"], direct["total_time_s"], rtol=1e-12)
+    assert main(["route", str(qfile)]) == 0
+    text_out = capsys.readouterr().out
+    assert "a -> d -> c -> a" in text_out and "Leg d -> c" in text_out
