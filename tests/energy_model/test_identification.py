@@ -19,7 +19,7 @@ from energy_model.tractive import TractiveModel
 TRUTH = {"Km": 0.05, "Kv": 0.8, "Kt": {"grass": 45.0, "gravel": 35.0, "asphalt": 30.0}}
 SPEEDS = [0.2, 0.4, 0.7, 1.0]
 
-# Table 5.1 (method.md section 6): terrain, mean speed [m/s], mean power [W], power std [W];
+# Table 5.1 of the thesis: terrain, mean speed [m/s], mean power [W], power std [W];
 # 9 trials per row.
 TABLE_5_1 = [
     ("grass", 0.39, 78.79, 5.59),
