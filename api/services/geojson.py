@@ -27,7 +27,8 @@ previous one arrived with less what its standing time drew; edges and stops carr
 Positions are ``[lon_deg, lat_deg, elevation_m]`` (RFC 7946, WGS84) for a geodetic network;
 a network given in local metres has ``[x_m, y_m, elevation_m]`` and the collection says so in
 its ``properties.coordinates`` (``"wgs84"`` or ``"local_m"``). ``properties.answer`` is the
-JSON answer itself (``feasible``, ``reason``, ``extra_start_energy_wh``, ...).
+JSON answer itself (``feasible``, ``reason``, ``extra_start_energy_wh``, ...), beside the
+battery of the query (``capacity_wh`` [Wh], ``soc_initial``, ``soc_min``, ``soc_max`` [-]).
 """
 
 from __future__ import annotations
@@ -200,6 +201,7 @@ def feature_collection(
     props: dict[str, Any] = {
         "answer": answer.model_dump(mode="json"),
         "coordinates": "wgs84" if geodetic else "local_m",
+        "soc_initial": battery.soc_initial,
         "soc_min": battery.soc_min,
         "soc_max": battery.soc_max,
         "capacity_wh": C,

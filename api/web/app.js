@@ -298,7 +298,9 @@ function showAnswer(fc) {
     let text = `<strong>No feasible route.</strong>\n${esc(a.reason || "")}`;
     if (a.extra_start_energy_wh != null) {
       const cap = fc.properties.capacity_wh;
-      text += `\nNeeds ${kwh(a.extra_start_energy_wh)} kWh more at the start (${((a.extra_start_energy_wh / cap) * 100).toFixed(1)} % of the battery).`;
+      const start = fc.properties.soc_initial + a.extra_start_energy_wh / cap;
+      text += `\nNeeds ${kwh(a.extra_start_energy_wh)} kWh more at the start (${((a.extra_start_energy_wh / cap) * 100).toFixed(1)} % of the battery)`;
+      text += start <= fc.properties.soc_max + 1e-9 ? `: start at ${pct(start)} or more.` : `: more than the battery holds (charge limit ${pct(fc.properties.soc_max)}).`;
     } else if (a.unreachable) {
       text += "\nNo path joins origin and destination: charging cannot help.";
     }

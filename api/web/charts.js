@@ -39,7 +39,7 @@ function fmt(v, step) {
 export function lineChart(el, spec) {
   const width = Math.max(el.clientWidth || 480, 240);
   const height = Math.max(el.clientHeight || 210, 120);
-  const pad = { l: 52, r: 12, t: 16, b: 34 };
+  const pad = { l: 52, r: 12, t: 22, b: 34 };
   const xs = [];
   const ys = [];
   for (const s of spec.series) {
@@ -116,9 +116,9 @@ export function lineChart(el, spec) {
   }
   const legend = spec.series.filter((s) => s.label);
   legend.forEach((s, i) => {
-    const lx = pad.l + 8 + i * 120;
-    parts.push(`<line x1="${lx}" x2="${lx + 16}" y1="${pad.t + H - 10}" y2="${pad.t + H - 10}" stroke="${s.color}" stroke-width="2"/>`);
-    parts.push(`<text x="${lx + 20}" y="${pad.t + H - 6}" fill="#e6e9ee" font-size="11">${esc(s.label)}</text>`);
+    const lx = pad.l + i * 120;
+    parts.push(`<line x1="${lx}" x2="${lx + 16}" y1="10" y2="10" stroke="${s.color}" stroke-width="2"/>`);
+    parts.push(`<text x="${lx + 20}" y="14" fill="#e6e9ee" font-size="11">${esc(s.label)}</text>`);
   });
   el.innerHTML = `<svg xmlns="${NS}" viewBox="0 0 ${width} ${height}" preserveAspectRatio="none">${parts.join("")}</svg>`;
 }
