@@ -34,8 +34,10 @@ class Settings(BaseSettings):
     Attributes
     ----------
     db_path : str or None
-        SQLite database file, created with its tables if absent; ``None`` (or an empty
-        ``EVPLAN_DB``) for an in-memory database that lives as long as the application.
+        SQLite database file, created with its tables if absent, or a PostgreSQL URL
+        ``postgresql://USER[:PASSWORD]@HOST:PORT/DB`` (shared by several instances); ``None``
+        (or an empty ``EVPLAN_DB``) for an in-memory database that lives as long as the
+        application.
     api_key : str or None
         When set, every write (PUT, DELETE, observations, stored calibrations) must carry it
         as ``X-API-Key`` or ``Authorization: Bearer``; reads and route queries stay open. An
@@ -60,7 +62,8 @@ class Settings(BaseSettings):
     db_path: str | None = Field(
         None,
         validation_alias=AliasChoices(f"{ENV_PREFIX}DB"),
-        description="SQLite database file, created if absent; empty or None: in memory",
+        description="SQLite database file, created if absent, or postgresql://USER@HOST:PORT/DB;"
+        " empty or None: in memory",
     )
     api_key: str | None = Field(None, description="Key every write must carry; None: no key")
     max_body_bytes: int = Field(64 * 1024 * 1024, gt=0, description="Largest body [bytes]")
@@ -140,5 +143,10 @@ class Settings(BaseSettings):
 
     @property
     def database(self) -> str:
-        """``"sqlite"`` for a database file, ``"memory"`` otherwise (as ``/healthz`` says)."""
+        """``"postgresql"`` for a server URL, ``"sqlite"`` for a database file, ``"memory"``
+        otherwise (as ``/healthz`` says)."""
+        from .store import is_postgres_url
+
+        if is_postgres_url(self.db_path):
+            return "postgresql"
         return "memory" if self.db_path in (None, ":memory:") else "sqlite"

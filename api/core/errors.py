@@ -10,7 +10,9 @@ Every error has the body ``{"detail": [{"loc": [...], "msg": "...", "type": "...
 - 413: the body exceeds ``max_body_bytes`` or a trace exceeds ``max_trace_points``;
 - 401: a write without the API key when one is configured;
 - 415: a body that is neither JSON nor (for estimates) multipart form data;
-- 412: ``If-Match`` / ``If-None-Match`` does not hold for a stored document.
+- 412: ``If-Match`` / ``If-None-Match`` does not hold for a stored document;
+- 503: the database cannot be reached (a PostgreSQL server down or restarting), with
+  ``Retry-After``; the service answers again as soon as the database does.
 
 Library exceptions are mapped to HTTP here and nowhere else: :class:`planner.errors.PlannerError`
 (``NetworkFormatError``, ``UnknownNode``, ``UnknownTerrain``) and
@@ -37,6 +39,7 @@ from energy_model.vehicle import UnknownTerrainError, VehicleError
 from planner.errors import PlannerError
 
 from ..schemas.responses import ErrorBody
+from .store import StoreUnavailable
 
 __all__ = [
     "ApiError",
@@ -280,6 +283,11 @@ async def _on_library(request: Request, exc: Exception):
     return _body([error_item(exc, ("body",))], 422)
 
 
+async def _on_store_unavailable(request: Request, exc: StoreUnavailable):
+    item = {"loc": [], "msg": str(exc), "type": "database_unavailable"}
+    return _body([item], 503, {"Retry-After": "1"})
+
+
 def install_error_handlers(app: FastAPI) -> None:
     """Render every error of ``app`` in the one shape (module docstring)."""
     app.add_exception_handler(RequestValidationError, _on_request_validation)
@@ -288,3 +296,4 @@ def install_error_handlers(app: FastAPI) -> None:
     app.add_exception_handler(VehicleError, _on_library)
     app.add_exception_handler(ValidationError, _on_pydantic)
     app.add_exception_handler(ValueError, _on_library)
+    app.add_exception_handler(StoreUnavailable, _on_store_unavailable)

@@ -127,6 +127,7 @@ class Repository:
 
     @property
     def database(self) -> str:
-        """``"memory"`` or ``"sqlite"``; reading it checks that the database answers."""
-        self.store.revision(NETWORK, "")
-        return "memory" if self.store.path == ":memory:" else "sqlite"
+        """``"memory"``, ``"sqlite"`` or ``"postgresql"``; reading it checks that the database
+        answers (:class:`~api.core.store.StoreUnavailable` if not)."""
+        self.store.ping()
+        return self.store.backend
