@@ -99,6 +99,7 @@ from .label_table import (
 )
 from .models import Answer, Battery, ChargingStop, Leg, Query
 from .network import Network, load_network
+from .profile_search import ProfileSearch
 
 __all__ = ["plan", "CURVE_SPLITS", "simulate_walk"]
 
@@ -1219,6 +1220,10 @@ def _leg(leg, socs, end, C, dwell_s) -> Leg:
     )
 
 
+def _has_curves(chargers) -> bool:
+    return any(c is not None and not c.constant for c in chargers)
+
+
 def _plan_indexed(net, e, tau, chargers, battery, o, d, objective, engine):
     """Plan on indexed arrays: an infeasible or trivial :class:`Answer`, or ``(sim, reason)``
     with ``sim`` the replay (:func:`simulate_walk`) of the chosen walk."""
@@ -1291,6 +1296,20 @@ def _plan_indexed(net, e, tau, chargers, battery, o, d, objective, engine):
             reason=f"unreachable: no path from {src!r} to {dst!r}",
             unreachable=True,
         )
+    if found is None and objective == "time" and _has_curves(chargers):
+        # curved chargers: exact least time by charging function propagation
+        if search.energy_to_go is None or search.energy_bounds_partial:
+            search.prepare_energy()
+        ps = ProfileSearch(
+            net, e, tau, chargers, battery, o, d, search.time_to_go, search.energy_to_go
+        )
+        lab = ps.run()
+        if not ps.overflow:
+            if lab is None:
+                return _infeasible_energy(net, e, chargers, battery, o, d, None)
+            edges, stops = ps.walk_of(lab)
+            sim = _repair_and_simulate(net, e, tau, chargers, battery, edges, stops)
+            return sim, "time-optimal (exact: charging functions propagated over curved chargers)"
     if found is None:
         if search.energy_to_go is None or search.energy_bounds_partial:
             search.prepare_energy()
