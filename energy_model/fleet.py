@@ -167,14 +167,14 @@ def _parquet_vehicle_ids(path: str) -> list[str]:
 
 
 def _read_parquet_vehicle(path: str, vehicle_id: str) -> Trace:
-    import pyarrow.compute as pc
     import pyarrow.dataset as ds
 
     dataset = _dataset(path)
     names = dataset.schema.names
     columns = list(PARQUET_COLUMNS[1:]) + [c for c in ("elevation_m", "speed_mps") if c in names]
-    field = ds.field("vehicle_id")
-    table = dataset.to_table(columns=columns, filter=pc.cast(field, "string") == str(vehicle_id))
+    table = dataset.to_table(
+        columns=columns, filter=ds.field("vehicle_id").cast("string") == str(vehicle_id)
+    )
     arrays = {c: table[c].to_numpy(zero_copy_only=False).astype(float) for c in columns}
     for c, a in arrays.items():
         if not np.all(np.isfinite(a)):
