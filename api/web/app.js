@@ -249,6 +249,10 @@ async function plan() {
     if (!state.vehicleId) throw new Error("vehicle: no stored vehicle to plan for");
     if (!state.origin) throw new Error("origin: click a node on the map or type its id");
     if (!state.destination) throw new Error("destination: click a node on the map or type its id");
+    const known = new Set(state.network.nodes.map((n) => n.id));
+    for (const [field, id] of [["origin", state.origin], ["destination", state.destination], ...state.via.map((v, i) => [`via[${i}]`, v])]) {
+      if (!known.has(id)) throw new Error(`${field}: no node ${JSON.stringify(id)} in network ${state.networkId}`);
+    }
     body = {
       network_id: state.networkId,
       vehicle_id: state.vehicleId,
@@ -321,6 +325,7 @@ function showAnswer(fc) {
     ["Total time", `<span class="big">${minutes(a.total_time_s)}</span>`],
     ["Driving", minutes(a.drive_time_s)],
     ["Charging", `${minutes(a.charge_time_s)} at ${stops.length} stop${stops.length === 1 ? "" : "s"}`],
+    ...(a.dwell_time_s ? [["Standing", `${minutes(a.dwell_time_s)} at ${a.legs.length - 1} via stop${a.legs.length === 2 ? "" : "s"}`]] : []),
     ["Energy", `${kwh(a.energy_wh)} kWh`],
     ["Distance", route ? `${(route.properties.length_m / 1000).toFixed(2)} km` : "0 km"],
     ["SoC at arrival", pct(a.soc_final)],
