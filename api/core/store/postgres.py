@@ -58,6 +58,9 @@ _UPSERT = (
     " RETURNING version, revision, created_at"
 )
 
+#: Wait for a pooled connection while the server is known to be unreachable [s].
+_DOWN_TIMEOUT_S = 0.5
+
 _KEYS = "(kind, id) IN (SELECT k, i FROM unnest(%s::text[], %s::text[]) AS t(k, i))"
 
 
@@ -91,8 +94,8 @@ class PostgresStore(Store):
         ``postgresql://USER[:PASSWORD]@HOST:PORT/DB`` (libpq's URL form; query parameters such
         as ``?sslmode=require`` are passed to libpq).
     timeout_s : float
-        Longest wait for a pooled connection (and so for an answer while the server is
-        unreachable) before :class:`StoreUnavailable` [s].
+        Longest wait for a pooled connection before :class:`StoreUnavailable` [s]; once the
+        server was found unreachable, at most 0.5 s until a connection succeeds again.
     connect_timeout_s : float
         Longest wait for one new connection to the server [s].
     pool_min, pool_max : int
@@ -146,6 +149,7 @@ class PostgresStore(Store):
             open=False,
             name="evplan-store",
         )
+        self._down = False
         self.pool.open(wait=False)
 
     # -- connections -----------------------------------------------------------------------
@@ -154,15 +158,20 @@ class PostgresStore(Store):
         from psycopg_pool import PoolTimeout
 
         pg = self._psycopg
+        # While the server is known to be down, wait only briefly for a connection: the
+        # clients get their 503 at once instead of after the whole timeout.
+        timeout = min(self.timeout_s, _DOWN_TIMEOUT_S) if self._down else self.timeout_s
         try:
-            with self.pool.connection() as conn:
+            with self.pool.connection(timeout=timeout) as conn:
+                self._down = False
                 yield conn
         except PoolTimeout as exc:
+            self._down = True
             raise StoreUnavailable(
-                f"PostgreSQL at {self.location} is unavailable: no connection within "
-                f"{self.timeout_s:g} s"
+                f"PostgreSQL at {self.location} is unavailable: no connection within {timeout:g} s"
             ) from exc
         except (pg.OperationalError, pg.InterfaceError) as exc:
+            self._down = True
             raise StoreUnavailable(
                 f"PostgreSQL at {self.location} is unavailable: {_first_line(exc)}"
             ) from exc
