@@ -1,0 +1,73 @@
+"""Scenario sweeps on a Dask cluster: the same rows as the serial sweep, in the same order."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import pytest
+
+from scenarios import compute_scenario, load_scenario, run_scenario
+from scenarios.distributed import compute_scenario_distributed
+
+from ..dask_support import two_worker_cluster
+
+EXAMPLES = Path(__file__).resolve().parents[2] / "scenarios" / "examples"
+
+
+@pytest.fixture(scope="module")
+def client():
+    with two_worker_cluster() as (c, _cluster):
+        yield c
+
+
+@pytest.mark.parametrize("name", ["farm.toml", "mine_haul.toml"])
+@pytest.mark.parametrize("chunk_size", [None, 1, 5])
+def test_rows_equal_the_serial_run_row_for_row(client, name, chunk_size):
+    scenario = load_scenario(EXAMPLES / name)
+    serial = compute_scenario(scenario, progress=False)
+    got = compute_scenario_distributed(scenario, client, progress=False, chunk_size=chunk_size)
+    assert got.columns == serial.columns
+    assert len(got.rows) == len(serial.rows) == scenario.combinations
+    for a, b in zip(got.rows, serial.rows, strict=True):
+        assert a == b
+    assert got.feasible_count == serial.feasible_count
+
+
+def test_network_axis_sweep_equals_serial(client, tmp_path):
+    """charger_power_scale loads one network per value: each is broadcast and used by its
+    own combinations."""
+    text = (EXAMPLES / "benchmark_grid.toml").read_text()
+    text = text.replace("n = 25", "n = 8").replace("count = 10", "count = 4")
+    path = tmp_path / "grid.toml"
+    path.write_text(text)
+    scenario = load_scenario(path)
+    serial = compute_scenario(scenario, progress=False)
+    got = compute_scenario_distributed(scenario, client, progress=False)
+    assert len(serial.networks) == 3
+    assert got.rows == serial.rows
+
+
+def test_run_scenario_with_a_client_writes_the_serial_files(client, tmp_path):
+    for name in ("farm.toml", "farm_network.json"):
+        shutil.copy(EXAMPLES / name, tmp_path / name)
+    serial = run_scenario(tmp_path / "farm.toml", out_dir=tmp_path / "serial", progress=False)
+    dist = run_scenario(
+        tmp_path / "farm.toml", out_dir=tmp_path / "dask", progress=False, client=client
+    )
+    assert dist.rows == serial.rows
+    for name in ("results.csv", "results.json"):
+        assert (tmp_path / "dask" / name).read_bytes() == (tmp_path / "serial" / name).read_bytes()
+
+
+def test_progress_bar_follows_the_tasks(client, capsys, monkeypatch):
+    import re
+    import sys
+
+    scenario = load_scenario(EXAMPLES / "farm.toml")
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: True)
+    compute_scenario_distributed(scenario, client, progress=True, chunk_size=1)
+    err = capsys.readouterr().err
+    counts = {int(m) for m in re.findall(rf"(\d+)/{scenario.combinations}", err)}
+    assert len(counts - {0}) >= 2, err[-500:]
+    assert max(counts) <= scenario.combinations
