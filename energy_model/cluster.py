@@ -66,7 +66,7 @@ def dask_client(scheduler: str | None = None, n_workers: int | None = None, time
         threads_per_worker=1,
         processes=True,
         host="127.0.0.1",
-        dashboard_address=None,
+        dashboard_address="127.0.0.1:0",
         silence_logs=40,
     )
     try:

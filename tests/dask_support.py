@@ -21,7 +21,7 @@ def two_worker_cluster():
         threads_per_worker=1,
         processes=True,
         host="127.0.0.1",
-        dashboard_address=None,
+        dashboard_address="127.0.0.1:0",
         silence_logs=logging.CRITICAL,
     )
     client = Client(cluster, timeout=TIMEOUT_S)
