@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import os
 
-from .base import Document, Store, StoreError, StoreUnavailable, VersionConflict
+from .base import Document, Store, StoreError, StoreUnavailable, VersionConflict, set_opener
 from .postgres import is_postgres_url, redact_url
 
 __all__ = [
@@ -63,3 +63,6 @@ def open_store(location: str | os.PathLike | None = None, **options) -> Store:
     from .sqlite import SQLiteStore
 
     return SQLiteStore(location, **options)
+
+
+set_opener(open_store)

@@ -121,14 +121,21 @@ def check_page(limit: int, offset: int) -> None:
         raise ValueError("limit and offset must be non-negative")
 
 
+_OPENER: list[Callable[..., Store]] = []
+
+
+def set_opener(opener: Callable[..., Store]) -> None:
+    """Make ``Store(location)`` call ``opener(location)`` (:func:`api.core.store.open_store`,
+    registered by the package)."""
+    _OPENER[:] = [opener]
+
+
 class _Dispatch(abc.ABCMeta):
     """``Store(location)`` opens the backend of ``location`` (:func:`api.core.store.open_store`)."""
 
     def __call__(cls, *args, **kwargs):
         if cls is Store:
-            from . import open_store
-
-            return open_store(*args, **kwargs)
+            return _OPENER[0](*args, **kwargs)
         return super().__call__(*args, **kwargs)
 
 
