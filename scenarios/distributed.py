@@ -1,6 +1,6 @@
 """Scenario sweeps on a Dask cluster: the combinations planned by the workers.
 
-:func:`compute_scenario_distributed` builds the route query of every combination in the
+:func:`cluster_plan_fn` builds the route query of every combination in the
 order of :func:`scenarios.sweep.iter_combinations` (as the serial sweep does), sends each
 distinct network to every worker once (``client.scatter(..., broadcast=True)``), and plans
 the queries in chunks, one task per chunk of consecutive combinations that share a network.
@@ -22,9 +22,8 @@ from planner.network import load_network
 from planner.search import plan
 
 from .loading import Scenario
-from .sweep import ScenarioResult, compute_scenario, iter_combinations
 
-__all__ = ["compute_scenario_distributed", "plan_queries", "MAX_CHUNK"]
+__all__ = ["cluster_plan_fn", "plan_queries", "MAX_CHUNK"]
 
 #: Largest number of combinations in one task.
 MAX_CHUNK = 128
@@ -48,13 +47,13 @@ def plan_queries(queries: list, network) -> list:
     return out
 
 
-def _queries(scenario: Scenario):
-    """``(network_key, network, query)`` per combination, stopping at the first one that cannot
-    be built (the serial pass reports it with its line)."""
+def _queries(scenario: Scenario, combinations):
+    """``(network_key, query)`` per combination, and the networks, stopping at the first
+    combination that cannot be built (the serial pass reports it with its line)."""
     net_keys = [a.key for a in scenario.axes if a.kind == "network"]
     networks: dict[tuple, object] = {}
     items = []
-    for q, params in iter_combinations(scenario):
+    for q, params in combinations:
         nk = tuple((k, params[k]) for k in net_keys if k in params)
         if nk not in networks:
             try:
@@ -88,10 +87,15 @@ def _bar(total: int, enabled: bool):
     return tqdm(total=total, file=sys.stderr, unit="plan", leave=False, dynamic_ncols=True)
 
 
-def compute_scenario_distributed(
-    scenario: Scenario, client, progress: bool = True, chunk_size: int | None = None
-) -> ScenarioResult:
-    """:func:`scenarios.sweep.compute_scenario` with the planning done on a Dask cluster.
+def cluster_plan_fn(
+    scenario: Scenario,
+    client,
+    combinations,
+    progress: bool = True,
+    chunk_size: int | None = None,
+):
+    """Plan every combination on a Dask cluster; return the ``plan_fn`` that hands the
+    answers, in order, to :func:`scenarios.sweep.compute_scenario`.
 
     Parameters
     ----------
@@ -99,6 +103,8 @@ def compute_scenario_distributed(
         A loaded scenario.
     client : distributed.Client
         The cluster.
+    combinations : iterable of (ScenarioQuery, dict)
+        :func:`scenarios.sweep.iter_combinations` of the scenario.
     progress : bool
         A progress bar on standard error (a terminal only), following the tasks.
     chunk_size : int, optional
@@ -107,12 +113,14 @@ def compute_scenario_distributed(
 
     Returns
     -------
-    ScenarioResult
-        Row for row equal to the serial sweep's, in the same order.
+    callable
+        ``plan_fn(query, network=...)``: the next answer (or raises the next error);
+        ``compute_scenario(scenario, progress=False, plan_fn=...)`` then gives the table,
+        row for row equal to the serial sweep's, in the same order.
     """
     from distributed import as_completed
 
-    items, networks = _queries(scenario)
+    items, networks = _queries(scenario, combinations)
     n = len(items)
     workers = max(1, len(client.scheduler_info().get("workers", {})))
     size = int(chunk_size or min(MAX_CHUNK, max(1, math.ceil(n / (8 * workers)))))
@@ -147,4 +155,4 @@ def compute_scenario_distributed(
             raise PlannerError(a[1], field=a[2])
         return a
 
-    return compute_scenario(scenario, progress=False, plan_fn=answered)
+    return answered

@@ -272,9 +272,11 @@ def run_scenario(path, out_dir=None, progress: bool = True, client=None) -> Scen
     """
     scenario = load_scenario(path)
     if client is not None:
-        from .distributed import compute_scenario_distributed
+        from .distributed import cluster_plan_fn
 
-        result = compute_scenario_distributed(scenario, client, progress=progress)
+        combos = iter_combinations(scenario)
+        plan_fn = cluster_plan_fn(scenario, client, combos, progress=progress)
+        result = compute_scenario(scenario, progress=False, plan_fn=plan_fn)
     else:
         result = compute_scenario(scenario, progress=progress)
     out = Path(out_dir) if out_dir is not None else Path.cwd() / f"{scenario.path.stem}_results"

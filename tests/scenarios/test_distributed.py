@@ -7,12 +7,18 @@ from pathlib import Path
 
 import pytest
 
-from scenarios import compute_scenario, load_scenario, run_scenario
-from scenarios.distributed import compute_scenario_distributed
+from scenarios import compute_scenario, iter_combinations, load_scenario, run_scenario
+from scenarios.distributed import cluster_plan_fn
 
 from ..dask_support import two_worker_cluster
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "scenarios" / "examples"
+
+
+def compute_scenario_distributed(scenario, client, progress=False, chunk_size=None):
+    combos = iter_combinations(scenario)
+    fn = cluster_plan_fn(scenario, client, combos, progress=progress, chunk_size=chunk_size)
+    return compute_scenario(scenario, progress=False, plan_fn=fn)
 
 
 @pytest.fixture(scope="module")
