@@ -150,12 +150,13 @@ def layered_network(base, via, dwell_s, energy_wh, time_s, chargers, auxiliary_p
         "layered_costs",
         id(energy_wh),
         id(time_s),
+        id(chargers),
         tuple(map(float, dwell_s)),
         float(auxiliary_power_w),
     )
     hit = lay.cache().get(ckey)
-    if hit is not None and hit[0] is energy_wh and hit[1] is time_s:
-        e, t = hit[2], hit[3]
+    if hit is not None and hit[0] is energy_wh and hit[1] is time_s and hit[2] is chargers:
+        e, t, ch = hit[3], hit[4], hit[5]
     else:
         dw = np.asarray(dwell_s, dtype=float)
         e = np.concatenate(
@@ -166,14 +167,15 @@ def layered_network(base, via, dwell_s, energy_wh, time_s, chargers, auxiliary_p
         t = np.ascontiguousarray(t, dtype=np.float64)
         e.setflags(write=False)
         t.setflags(write=False)
+        ch = list(chargers) * L
         if len(lay.cache()) < 1000:
             # the base arrays are kept with the copies, so their ids stay theirs
-            lay.cache()[ckey] = (energy_wh, time_s, e, t)
+            lay.cache()[ckey] = (energy_wh, time_s, chargers, e, t, ch)
     return LayeredCosts(
         net=lay,
         energy_wh=e,
         time_s=t,
-        chargers=list(chargers) * L,
+        chargers=ch,
         origin=lay.node(o, 0),
         destination=lay.node(d, L - 1),
     )

@@ -134,20 +134,31 @@ class ProfileSearch:
 
     def __init__(self, net, energy_wh, time_s, chargers, battery, o, d, time_to_go, energy_to_go):
         self.net = net
-        self.e = [float(x) for x in energy_wh]
-        self.tau = [float(x) for x in time_s]
-        self.out_indptr = [int(x) for x in net.out_indptr]
-        self.out_edges = [int(x) for x in net.out_edges]
-        self.target = [int(x) for x in net.edge_target]
-        self.ch = [None if c is None else _Charger(c) for c in chargers]
+        # the per-network tables as Python lists (scalar access), cached with the arrays
+        key = ("profile_tables", id(energy_wh), id(time_s), id(chargers))
+        cache = net.cache()
+        hit = cache.get(key)
+        if hit is None or hit[0] is not energy_wh or hit[1] is not time_s or hit[2] is not chargers:
+            tables = (
+                energy_wh.tolist(),
+                time_s.tolist(),
+                net.out_indptr.tolist(),
+                net.out_edges.tolist(),
+                net.edge_target.tolist(),
+                [None if c is None else _Charger(c) for c in chargers],
+            )
+            hit = (energy_wh, time_s, chargers, tables)
+            if len(cache) < 10_000:
+                cache[key] = hit
+        self.e, self.tau, self.out_indptr, self.out_edges, self.target, self.ch = hit[3]
         C = battery.capacity_wh
         self.C = C
         self.cap = battery.soc_max * C
         self.smin = battery.soc_min * C
         self.s0 = battery.soc_initial * C
         self.o, self.d = int(o), int(d)
-        self.ttg = [float(x) for x in time_to_go]
-        self.need = [self.smin + float(x) for x in energy_to_go]
+        self.ttg = time_to_go.tolist()
+        self.need = (self.smin + energy_to_go).tolist()
         pmax = max((max(c.p) for c in self.ch if c is not None), default=0.0)
         self.kfast = 3600.0 / pmax if pmax > 0 else _INF
         self.ytol = 1e-12 * C

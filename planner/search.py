@@ -46,14 +46,22 @@ compiled label table is named in ``planner/label_table.py``.
 Exactness
 ---------
 SoC is never discretised: every number is exact floating-point arithmetic on the chosen walk,
-re-simulated from the start after the search. With constant-power chargers the answer is the
-exact optimum. With curved chargers, the split of charge between two consecutive stops at which
-the curves are both used takes one of ``CURVE_SPLITS`` values; the time is within
-``n_switch * (soc_max - soc_min) * C / CURVE_SPLITS * (3600/P_low - 3600/P_high)`` of the optimum
-(``n_switch`` the optimum's number of such stop pairs, ``P_low``/``P_high`` the lowest/highest
-charging powers), and exact when the optimum uses one curved stop or fills the earlier stop. The
-energy objective is exact with any chargers (charging draws no energy; only the tie-break on
-time is affected as above).
+re-simulated from the start after the search. With constant-power chargers the answer of this
+search is the exact optimum. A least-time query on a network with a curved charger is answered
+by charging function propagation instead (``planner/profile_search.py``): exact with any mix
+of constant and curved chargers, no SoC grid and no gap bound, and its ``reason`` says so.
+Only if that search met its label limit would the label search of this module answer, with curved
+stops split on a grid of ``CURVE_SPLITS`` steps of the usable window (the time then within
+``n_switch * (soc_max - soc_min) * C / CURVE_SPLITS * (3600/P_low - 3600/P_high)`` of the
+optimum, ``n_switch`` the optimum's number of consecutive curved stop pairs), and its
+``reason`` says that. The energy objective is exact with any chargers (charging draws no
+energy; with curves only the tie-break on time is affected as above).
+
+Jobs
+----
+A query with ``via`` stops is one search over the layered network of ``planner/jobs.py``
+(states ``(node, next via index)``), so paths and charging are chosen over the whole job; the
+answer's ``legs`` split the replayed walk at the via stops.
 """
 
 from __future__ import annotations
@@ -948,8 +956,9 @@ def plan(query, network=None, *, observations=None, engine: str = "compiled") ->
     ----------
     query : dict or Query
         ``{"network", "vehicle", "battery", "origin", "destination", "objective",
-        "payload_kg"}``; ``network`` omitted when passed as ``network=``; ``battery`` may be
-        omitted when the vehicle carries one.
+        "payload_kg", "via", "dwell_s"}``; ``network`` omitted when passed as ``network=``;
+        ``battery`` may be omitted when the vehicle carries one; ``via`` (node ids visited in
+        order) and ``dwell_s`` (standing time per via stop [s]) are optional.
     network : Network, optional
         A network loaded once with :func:`~planner.network.load_network` (or anything it
         accepts).
@@ -963,7 +972,8 @@ def plan(query, network=None, *, observations=None, engine: str = "compiled") ->
     Returns
     -------
     Answer
-        The route, charging stops, energy [Wh], times [s] and final SoC; ``feasible`` False
+        The route, charging stops, energy [Wh], times [s] and final SoC (with via stops also
+        ``legs`` and ``dwell_time_s``, counted in ``total_time_s``); ``feasible`` False
         with a ``reason`` (and ``unreachable``, ``extra_start_energy_wh``) when no route
         exists.
 
