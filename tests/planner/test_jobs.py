@@ -293,3 +293,43 @@ def test_job_through_the_scenario_file_and_the_command_line(tmp_path, capsys):
     assert main(["route", str(qfile)]) == 0
     text_out = capsys.readouterr().out
     assert "a -> d -> c -> a" in text_out and "Leg d -> c" in text_out
+
+
+@pytest.mark.parametrize("seed", [0, 1, 3, 5])
+def test_haul_cycle_with_curved_chargers_equals_brute_force(seed):
+    """Out and back on a flat corridor with curved chargers (n0 -> n3 -> n0): the whole cycle's
+    charging is optimised at once, equal to the brute force over concatenated leg walks with
+    the independent fixed-walk optimum of tests/planner/test_curved_exact.py."""
+    from .test_curved_exact import curved_line_case, walk_grid, walk_polish
+
+    rng = np.random.default_rng(100 + seed)
+    q, _ = curved_line_case(rng, n_nodes=4)
+    present = {(e["source"], e["target"]) for e in q["network"]["edges"]}
+    for e in list(q["network"]["edges"]):
+        if (e["target"], e["source"]) not in present:
+            q["network"]["edges"].append({**e, "source": e["target"], "target": e["source"]})
+            present.add((e["target"], e["source"]))
+    q.update(destination="n0", via=["n3"], dwell_s=[0.0])
+    net = ref_network(q["network"], q["vehicle"])
+    bat = Battery(**q["battery"])
+    legs = [
+        sorted(candidate_walks(net, a, b, k_max=2, max_walks=5000)[0])
+        for a, b in (("n0", "n3"), ("n3", "n0"))
+    ]
+    best = math.inf
+    for w1, w2 in itertools.product(*legs):
+        w = [*w1, *w2[1:]]
+        if walk_feasible(w, net, bat):
+            t, y = walk_grid(w, net, bat)
+            if t < math.inf:
+                best = min(best, walk_polish(w, net, bat, y) if y else t)
+    ans = planner.plan(q)
+    if best == math.inf:
+        assert not ans.feasible
+        return
+    assert ans.feasible and "exact" in ans.reason
+    assert ans.path[0] == "n0" and "n3" in ans.path and ans.path[-1] == "n0"
+    rec = recompute_answer(ans.model_dump(), net, bat, "n0", "n0")
+    assert rec["min_soc"] >= bat.soc_min - 1e-9
+    assert ans.total_time_s <= best * (1 + 1e-9) + 1e-6
+    assert ans.total_time_s >= best * (1 - 1e-4)
