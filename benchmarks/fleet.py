@@ -9,7 +9,9 @@ Parquet dataset (one file per vehicle-day, ``vehicle_id, time_s, lat_deg, lon_de
 elevation_m``) or as CSV files, then estimated by :func:`energy_model.fleet.estimate_trips`
 serially in this process, and on a ``LocalCluster`` of one and of two single-threaded worker
 processes (one task per vehicle-day). Reported: vehicle-days (traces) per second, trips per
-second, samples per second, the per-trip cost (serial wall time / trips), the scaling
+second, samples per second, the per-trip cost (serial wall time / trips, and CPU time / trips,
+which other processes on a shared machine do not inflate), the CPU seconds of the workers
+(their overhead against the serial CPU time), the scaling
 efficiency ``t_serial / (k t_k)`` of ``k`` workers against the serial run, and the resident
 memory of each worker after its run. Every Dask run's table is checked equal to the serial
 one. Cluster start-up and the workers' first imports (a warm-up task) are not in the
@@ -81,17 +83,21 @@ def write_fleet(root: Path, vehicle_days: int, fmt: str, seed: int = 0) -> dict:
 
 
 def start_cluster(n_workers: int):
+    import dask
     from distributed import Client, LocalCluster
 
+    from energy_model.cluster import WORKER_PROFILE
+
     t0 = time.perf_counter()
-    cluster = LocalCluster(
-        n_workers=n_workers,
-        threads_per_worker=1,
-        processes=True,
-        host="127.0.0.1",
-        dashboard_address="127.0.0.1:0",
-        silence_logs=logging.ERROR,
-    )
+    with dask.config.set({WORKER_PROFILE: False}):  # as energy_model.cluster.dask_client
+        cluster = LocalCluster(
+            n_workers=n_workers,
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address="127.0.0.1:0",
+            silence_logs=logging.ERROR,
+        )
     client = Client(cluster)
     client.wait_for_workers(n_workers)
     return cluster, client, time.perf_counter() - t0
@@ -106,25 +112,39 @@ def worker_rss_mb(client) -> list[float]:
     return sorted(round(v, 1) for v in client.run(rss).values())
 
 
+def worker_cpu_s(client) -> float:
+    """CPU seconds (user + system) used so far by all worker processes."""
+
+    def cpu():
+        import psutil
+
+        t = psutil.Process().cpu_times()
+        return t.user + t.system
+
+    return float(sum(client.run(cpu).values()))
+
+
 def bench_fleet(root: Path, size: dict, workers: list[int]) -> dict:
     from energy_model.fleet import estimate_trips, trace_sources
 
     sources = trace_sources(root)
     # warm-up of this process's imports on one small slice, not timed
     estimate_trips(sources[:1], VEHICLE)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     serial = estimate_trips(sources, VEHICLE)
-    t_serial = time.perf_counter() - t0
+    t_serial, c_serial = time.perf_counter() - t0, time.process_time() - c0
     trips = sum(1 for r in serial if r["trip"] is not None)
     failed = sum(1 for r in serial if r["error"])
-    runs = {"serial": {"wall_s": round(t_serial, 2)}}
+    runs = {"serial": {"wall_s": round(t_serial, 2), "cpu_s": round(c_serial, 2)}}
     for k in workers:
         cluster, client, t_start = start_cluster(k)
         try:
             estimate_trips(sources[:k], VEHICLE, client=client)  # warm-up: imports per worker
+            c0 = worker_cpu_s(client)
             t0 = time.perf_counter()
             rows = estimate_trips(sources, VEHICLE, client=client)
             wall = time.perf_counter() - t0
+            cpu = worker_cpu_s(client) - c0
             if rows != serial:
                 raise SystemExit(f"{k} workers: the table differs from the serial one")
             runs[f"dask_{k}"] = {
@@ -134,6 +154,7 @@ def bench_fleet(root: Path, size: dict, workers: list[int]) -> dict:
                 "speedup": round(t_serial / wall, 3),
                 "worker_rss_mb": worker_rss_mb(client),
                 "cluster_start_s": round(t_start, 2),
+                "cpu_s": round(cpu, 2),
             }
         finally:
             client.close()
@@ -148,6 +169,7 @@ def bench_fleet(root: Path, size: dict, workers: list[int]) -> dict:
         "trips": trips,
         "failed_trips": failed,
         "per_trip_cost_s": round(t_serial / trips, 4),
+        "per_trip_cpu_s": round(c_serial / trips, 4),
         "per_vehicle_day_cost_s": round(t_serial / size["vehicle_days"], 3),
         "runs": runs,
     }

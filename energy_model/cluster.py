@@ -13,9 +13,12 @@ from __future__ import annotations
 import os
 from contextlib import contextmanager
 
-__all__ = ["SCHEDULER_ENV", "dask_client", "scheduler_address"]
+__all__ = ["SCHEDULER_ENV", "WORKER_PROFILE", "dask_client", "scheduler_address"]
 
 SCHEDULER_ENV = "DASK_SCHEDULER_ADDRESS"
+#: Dask setting of the workers' statistical profiler (off in the local cluster; for a remote
+#: one, ``DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED=False`` in the workers' environment).
+WORKER_PROFILE = "distributed.worker.profile.enabled"
 
 
 def scheduler_address(scheduler: str | None = None) -> str | None:
@@ -61,14 +64,19 @@ def dask_client(scheduler: str | None = None, n_workers: int | None = None, time
     workers = (os.cpu_count() or 1) if n_workers is None else int(n_workers)
     if workers < 1:
         raise ValueError(f"workers must be a positive integer, got {n_workers!r}")
-    cluster = LocalCluster(
-        n_workers=workers,
-        threads_per_worker=1,
-        processes=True,
-        host="127.0.0.1",
-        dashboard_address="127.0.0.1:0",
-        silence_logs=40,
-    )
+    import dask
+
+    # The workers' statistical profiler samples every thread's stack every 10 ms, which costs
+    # the GIL-bound estimator several per cent (up to 15 % measured on 2 cores): off.
+    with dask.config.set({WORKER_PROFILE: False}):
+        cluster = LocalCluster(
+            n_workers=workers,
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address="127.0.0.1:0",
+            silence_logs=40,
+        )
     try:
         client = Client(cluster, timeout=timeout_s)
         try:
