@@ -57,7 +57,7 @@ _INF = math.inf
 class _Charger:
     """Fast scalar power and ``phi`` of one :class:`~planner.energy.ChargeCurve`."""
 
-    __slots__ = ("constant", "rate", "s", "p", "phi_at", "n")
+    __slots__ = ("constant", "rate", "s", "p", "phi_at", "slope", "inv", "n")
 
     def __init__(self, cc):
         self.constant = cc.constant
@@ -66,39 +66,47 @@ class _Charger:
             self.s = []
             self.p = [cc.power_w]
             self.phi_at = []
+            self.slope = []
+            self.inv = []
         else:
             self.rate = 0.0
             self.s = [float(x) for x in cc.breakpoints_wh]
             self.p = [float(x) for x in cc.breakpoint_power_w]
             self.phi_at = [float(x) for x in cc.breakpoint_time_s]
+            # per segment k (from s[k]): power slope [W/Wh] (0: constant power) and 3600/p[k]
+            self.slope = [
+                (self.p[k + 1] - self.p[k]) / (self.s[k + 1] - self.s[k])
+                for k in range(len(self.s) - 1)
+            ]
+            self.inv = [3600.0 / x for x in self.p]
         self.n = len(self.s)
 
     def power(self, x):
         if self.constant:
             return self.p[0]
-        s, p = self.s, self.p
+        s = self.s
         if x <= s[0]:
-            return p[0]
+            return self.p[0]
         if x >= s[-1]:
-            return p[-1]
+            return self.p[-1]
         k = bisect_right(s, x) - 1
-        return p[k] + (p[k + 1] - p[k]) * (x - s[k]) / (s[k + 1] - s[k])
+        return self.p[k] + self.slope[k] * (x - s[k])
 
     def phi(self, x):
         if self.constant:
             return x * self.rate
-        s, p = self.s, self.p
+        s = self.s
         if x <= s[0]:
-            return x * 3600.0 / p[0]
+            return x * self.inv[0]
         if x >= s[-1]:
-            return self.phi_at[-1] + (x - s[-1]) * 3600.0 / p[-1]
+            return self.phi_at[-1] + (x - s[-1]) * self.inv[-1]
         k = bisect_right(s, x) - 1
-        slope = (p[k + 1] - p[k]) / (s[k + 1] - s[k])
-        pa = p[k]
-        if abs(slope) * (x - s[k]) < 1e-12 * pa:
-            return self.phi_at[k] + (x - s[k]) * 3600.0 / pa
-        pb = pa + slope * (x - s[k])
-        return self.phi_at[k] + 3600.0 * math.log(pb / pa) / slope
+        b = self.slope[k]
+        dx = x - s[k]
+        pa = self.p[k]
+        if b == 0.0 or abs(b) * dx < 1e-12 * pa:
+            return self.phi_at[k] + dx * self.inv[k]
+        return self.phi_at[k] + 3600.0 * math.log1p(b * dx / pa) / b
 
 
 # A piece: (ya, yb, const, c, off, xs, born): T(y) = const + phi_c(y + off) on [ya, yb]; c = -1
@@ -190,31 +198,36 @@ class ProfileSearch:
         return f[2][-1]
 
     def _cross(self, c1, off1, c2, off2, a, b):
-        """Points in ``[a, b]`` between which ``P_c1(y + off1) - P_c2(y + off2)`` keeps its
-        sign (the ends included, sorted)."""
-        pts = [a, b]
+        """Points of ``[a, b]`` (the ends included, sorted) between which
+        ``P_c1(y + off1) - P_c2(y + off2)`` keeps its sign (or is zero): the difference of the
+        two ``phi`` is monotone between them. The powers are linear between breakpoints, so
+        a sign change is a breakpoint or the root of a linear function."""
         ch1 = self.ch[c1] if c1 >= 0 else None
         ch2 = self.ch[c2] if c2 >= 0 else None
+        if ch1 is None or ch2 is None or (ch1.constant and ch2.constant):
+            return [a, b]
+        pts = [a, b]
         for chx, off in ((ch1, off1), (ch2, off2)):
-            if chx is not None and not chx.constant:
-                for s in chx.s:
-                    y = s - off
+            if not chx.constant:
+                for x in chx.s:
+                    y = x - off
                     if a < y < b:
                         pts.append(y)
         pts.sort()
-        if ch1 is None or ch2 is None or (ch1.constant and ch2.constant):
-            return pts
-        out = [pts[0]]
-        prev_d = ch1.power(pts[0] + off1) - ch2.power(pts[0] + off2)
+        out = [a]
+        prev_y = a
+        prev_d = ch1.power(a + off1) - ch2.power(a + off2)
         for y in pts[1:]:
             dcur = ch1.power(y + off1) - ch2.power(y + off2)
             if prev_d * dcur < 0.0:
-                ya = out[-1]
-                r = ya + (y - ya) * prev_d / (prev_d - dcur)
-                if ya < r < y:
+                r = prev_y + (y - prev_y) * prev_d / (prev_d - dcur)
+                if out[-1] < r < y:
                     out.append(r)
-            out.append(y)
-            prev_d = dcur
+            elif dcur == 0.0 and y < b:
+                out.append(y)
+            prev_y, prev_d = y, dcur
+        if out[-1] < b:
+            out.append(b)
         return out
 
     def drive(self, f, k):
@@ -281,17 +294,9 @@ class ProfileSearch:
                 else:
                     if h1 >= m:
                         continue
-                    # h falls below m inside [pts[i-1], pts[i]] (monotone there): bisect
-                    a, b = pts[i - 1], pts[i]
-                    for _ in range(200):
-                        mid = 0.5 * (a + b)
-                        if mid <= a or mid >= b:
-                            break
-                        if self._val(pc, mid) - ch2.phi(mid) > m:
-                            a = mid
-                        else:
-                            b = mid
-                    z = b
+                    # h falls below m inside [pts[i-1], pts[i]] (monotone there): the
+                    # crossing h(z) = m by regula falsi (Illinois), to the SoC tolerance
+                    z = self._crossing(pc, ch2, m, pts[i - 1], pts[i], hv[i - 1] - m, h1 - m)
                     out.append((flat_from, z, m, c2, 0.0, xm, label_id))
                     tracking = True
                     track_from = z
@@ -312,6 +317,31 @@ class ProfileSearch:
             clean = [out[-1]]
         return (lo, cap, clean)
 
+    def _crossing(self, pc, ch2, m, a, b, fa, fb):
+        """``z`` in ``[a, b]`` with ``T_pc(z) - phi_2(z) = m``, given ``fa > 0 >= fb`` (the
+        values less ``m`` at the ends; monotone in between)."""
+        side = 0
+        for _ in range(100):
+            if b - a <= self.ytol:
+                break
+            z = b - fb * (b - a) / (fb - fa) if fb != fa else 0.5 * (a + b)
+            if not a < z < b:
+                z = 0.5 * (a + b)
+            fz = self._val(pc, z) - ch2.phi(z) - m
+            if fz > 0.0:
+                a, fa = z, fz
+                if side == -1:
+                    fb *= 0.5
+                side = -1
+            else:
+                b, fb = z, fz
+                if side == 1:
+                    fa *= 0.5
+                side = 1
+            if abs(fz) <= 1e-11 * (1.0 + abs(m)):
+                return z
+        return b
+
     def dominates(self, fa, fb):
         """``fa`` reaches every (time, SoC) of ``fb`` no later and with no less SoC."""
         lo_a, hi_a, pa = fa
@@ -325,6 +355,12 @@ class ProfileSearch:
         start = max(lo_a, lo_b)
         if start >= hi_b:
             return True
+        # quick decisions at the ends of b's range, then the exact check
+        ta_top = self._eval(fa, hi_b)
+        if ta_top > self._eval(fb, hi_b) + tt:
+            return False
+        if ta_top <= self._eval(fb, start):
+            return True  # a holds b's top SoC before b's earliest time
         # on [start, hi_b]: T_b - T_a >= 0, checked at the points between which it is monotone
         for qb in pb:
             ya, yb = max(qb[0], start), qb[1]
