@@ -395,3 +395,29 @@ def test_backends_agree_on_any_sequence(pg_server, ops):
         for st_ in stores:
             st_.close()
         pg_server.drop_database(url)
+
+
+def test_connections_ended_by_the_server_are_replaced(pg_url):
+    """Pooled connections the server ended (a restart, an administrator) are dropped when
+    taken from the pool: the next operations succeed without a 503."""
+    import time
+
+    import psycopg
+
+    st_ = open_store(pg_url, pool_min=3)
+    try:
+        st_.put("vehicle", "v", "1")
+        for _ in range(3):
+            assert st_.get("vehicle", "v").body == "1"
+        with psycopg.connect(pg_url, autocommit=True) as admin:
+            ended = admin.execute(
+                "SELECT count(*) FILTER (WHERE pg_terminate_backend(pid)) FROM pg_stat_activity"
+                " WHERE datname = current_database() AND pid <> pg_backend_pid()"
+            ).fetchone()[0]
+        assert ended >= 1
+        time.sleep(0.2)  # the terminations reach the sockets
+        for k in range(6):
+            assert st_.put("vehicle", "v", str(k)).version == k + 2
+            assert st_.get("vehicle", "v").body == str(k)
+    finally:
+        st_.close()

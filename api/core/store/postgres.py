@@ -1,10 +1,11 @@
 """The PostgreSQL backend of the store: one database shared by several service instances.
 
 psycopg 3 with a connection pool (psycopg_pool): every connection is checked when it is taken
-from the pool, so the pool drops the connections of a PostgreSQL server that restarted and
-opens new ones; while the server cannot be reached every operation raises
-:class:`~api.core.store.base.StoreUnavailable` (the service answers 503) after at most
-``timeout_s``, and the store recovers by itself when the server is back.
+from the pool, without a round trip (a socket the server closed is readable), so the pool
+drops the connections of a PostgreSQL server that restarted and opens new ones; while the
+server cannot be reached every operation raises :class:`~api.core.store.base.StoreUnavailable`
+(the service answers 503) after at most ``timeout_s`` (0.5 s once the server was found
+unreachable), and the store recovers by itself when the server is back.
 
 The semantics are those of :class:`~api.core.store.base.Store` (the same test suite runs on
 both backends):
@@ -145,7 +146,6 @@ class PostgresStore(Store):
             max_size=pool_max,
             kwargs=kwargs,
             timeout=self.timeout_s,
-            check=ConnectionPool.check_connection,
             open=False,
             name="evplan-store",
         )
@@ -162,9 +162,12 @@ class PostgresStore(Store):
         # clients get their 503 at once instead of after the whole timeout.
         timeout = min(self.timeout_s, _DOWN_TIMEOUT_S) if self._down else self.timeout_s
         try:
-            with self.pool.connection(timeout=timeout) as conn:
-                self._down = False
+            conn = self._checked_out(timeout)
+            self._down = False
+            try:
                 yield conn
+            finally:
+                self.pool.putconn(conn)
         except PoolTimeout as exc:
             self._down = True
             raise StoreUnavailable(
@@ -175,6 +178,18 @@ class PostgresStore(Store):
             raise StoreUnavailable(
                 f"PostgreSQL at {self.location} is unavailable: {_first_line(exc)}"
             ) from exc
+
+    def _checked_out(self, timeout: float):
+        """A pooled connection the server has not closed; those it closed (a restart, an
+        administrator's termination) are discarded without waiting, and the pool replaces
+        them."""
+        for _ in range(self.pool.max_size):
+            conn = self.pool.getconn(timeout=timeout)
+            if not _server_closed(conn):
+                return conn
+            conn.close()
+            self.pool.putconn(conn)  # a closed connection: the pool opens a new one
+        return self.pool.getconn(timeout=timeout)
 
     def close(self) -> None:
         """Close the pool and every connection in it."""
@@ -340,6 +355,18 @@ class PostgresStore(Store):
             ).fetchall()
         items = [Document(kind, *r[:4], json.loads(r[4]), *r[5:]) for r in rows]
         return items, int(total)
+
+
+def _server_closed(conn) -> bool:
+    """Whether the server closed (or is closing) an idle connection, without a round trip:
+    an idle connection has nothing to read, so a readable socket means the server sent its
+    termination message or closed it."""
+    import select
+
+    if conn.closed or conn.broken:
+        return True
+    readable, _, _ = select.select([conn.fileno()], [], [], 0)
+    return bool(readable)
 
 
 def _first_line(exc: BaseException) -> str:
