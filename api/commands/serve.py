@@ -57,7 +57,7 @@ def add_arguments(parser) -> None:
     parser.add_argument(
         "--db",
         default=None,
-        help="SQLite database file, created if absent "
+        help="SQLite database file, created if absent, or postgresql://USER@HOST:PORT/DB "
         f"(${Settings.environment_name('db_path')}, else in memory)",
     )
     parser.add_argument(
