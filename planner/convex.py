@@ -296,11 +296,13 @@ def charge_schedule(
             raise ValueError(f"charger_power_w[{node!r}] must be positive, got {p!r}")
     C, s0, smin, cap = _battery_wh(capacity_wh, soc_initial, soc_min, soc_max)
     tol = _REL_TOL * C
+    # an arrival this far under the reserve is round-off, not a crossing [Wh]
+    floor = smin - (1e-12 * C + 1e-9)
     drive = float(t.sum())
 
     def result(q_full, status, reason=None, lp_value=None):
         arr, dep, got = replay_walk(e, q_full, s0, cap)
-        ok = bool(np.all(arr >= smin - tol))
+        ok = bool(np.all(arr >= floor))  # the reserve is never crossed beyond round-off
         ctime = float(sum(3600.0 * got[i] / charger_power_w[walk[i]] for i in np.nonzero(got)[0]))
         stops = [
             dict(
@@ -332,7 +334,7 @@ def charge_schedule(
     if s0 < smin - tol:
         return result(zero, "infeasible", reason="initial state of charge is below the reserve")
     arr, _, _ = replay_walk(e, zero, s0, cap)
-    if np.all(arr >= smin - tol):
+    if np.all(arr >= floor):
         # Feasible without charging: no charge lowers the time, and a charge q raises the final
         # SoC by at most q (the dynamics are 1-Lipschitz), so none lowers the energy drawn.
         return result(zero, "no charging needed")
@@ -361,13 +363,19 @@ def charge_schedule(
     for j, i in enumerate(visits):
         q_full[i] = qv[j] if qv[j] > tol else 0.0
     res = result(q_full, status, lp_value=lp_value)
-    if not res.feasible:
-        # Round-off pushed an arrival a hair under the reserve: add the shortfall at the last
-        # charger before the first violation (exactness argument above: more SoC never hurts).
-        arr = res.soc_arrival_wh
-        bad = int(np.nonzero(arr < smin - tol)[0][0])
-        last = max(i for i in visits if i < bad)
-        q_full[last] += (smin - arr[bad]) + tol
+    for _ in range(2 * len(visits) + 2):
+        if res.feasible:
+            break
+        # Round-off put an arrival a hair under the reserve: add the shortfall (and a
+        # margin of 1e-10 C against round-off) at the last charger before the first
+        # violation that is not already full (exactness argument above: more SoC never
+        # hurts), until none is under it.
+        arr, dep = res.soc_arrival_wh, res.soc_departure_wh
+        bad = int(np.nonzero(arr < floor)[0][0])
+        room = [i for i in visits if i < bad and dep[i] < cap]
+        if not room:
+            break
+        q_full[room[-1]] += (smin - arr[bad]) + 1e-10 * C
         res = result(q_full, status, lp_value=lp_value)
     return res
 
