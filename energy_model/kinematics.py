@@ -68,6 +68,7 @@ if TYPE_CHECKING:
     from .noise import PositionNoise
 
 __all__ = [
+    "MIN_GRID_SAMPLES",
     "Q_RULES",
     "GnssKinematics",
     "LocalTrack",
@@ -86,6 +87,10 @@ __all__ = [
 
 #: How the velocity queue ``Q`` of a result was chosen (``GnssKinematics.q_rule``).
 Q_RULES = ("given", "noise", "reference", "none")
+
+#: Fewest samples on a moving trace's regular time grid: the white-noise estimate
+#: (:func:`energy_model.noise.estimate_position_noise`, degree 1) needs three windows of 4.
+MIN_GRID_SAMPLES = 12
 
 
 @dataclass(frozen=True)
@@ -617,8 +622,13 @@ def along_track(
     s_fix = _fix_distances(track, span)
     m = int(np.floor((t_fix[-1] - t_fix[0]) / dt)) + 1
     grid = t_fix[0] + dt * np.arange(m)
-    if m < 4:
-        raise ValueError(f"trace spans too short a time ({t_fix[-1] - t_fix[0]:.3g} s) to estimate")
+    if m < MIN_GRID_SAMPLES:
+        raise ValueError(
+            f"trace spans too short a time ({t_fix[-1] - t_fix[0]:.3g} s) to estimate its "
+            f"kinematics: its {len(t)} samples give {m} on its regular time grid (step "
+            f"{dt:.3g} s), and at least {MIN_GRID_SAMPLES} are needed (the positioning noise "
+            "is estimated from them)"
+        )
     s_grid = np.interp(grid, t_fix, s_fix)
     n_glitch = 0
     if repair_glitches is None:
