@@ -16,23 +16,27 @@ Layout (as the FastAPI full-stack template):
 - :mod:`api.routes`: one router per resource (health, routes, networks with their
   observations, vehicles, estimates, calibrations).
 
-Every operation that plans, estimates or calibrates runs in a worker thread (synchronous
-endpoints, or ``run_in_threadpool``): the event loop only reads requests and writes answers,
-so a long search does not hold up other requests. Errors have one shape,
+Every operation that plans, estimates or calibrates parses its body and computes in the
+bounded worker pool (:mod:`api.core.work`: a concurrency limit, a queue bound and a budget
+per request, 503 past them): the event loop only reads requests and writes answers, so a
+long search does not hold up ``/healthz`` or cheap requests. ``/readyz`` answers 503 until
+the planner's kernels are compiled (in the background at start). Errors have one shape,
 ``{"detail": [{"loc": [...], "msg": "...", "type": "..."}]}`` (:mod:`api.core.errors`).
 """
 
 from __future__ import annotations
 
 import os
+from contextlib import asynccontextmanager
 
 from fastapi import FastAPI
 
-from .core.config import API_VERSION, Settings
+from .core.config import Settings, package_version
 from .core.errors import install_error_handlers
-from .core.middleware import BodyLimit
+from .core.middleware import BodyLimit, MethodsAndMediaTypes
 from .core.store import Store
-from .routes import calibrations, estimates, health, networks, routes, vehicles
+from .core.work import Readiness, WorkPool
+from .routes import calibrations, estimates, health, networks, page, routes, vehicles
 from .services.repository import Repository
 
 __all__ = ["create_app", "Settings"]
@@ -61,13 +65,15 @@ def create_app(settings: Settings | str | os.PathLike | None = None, **fields) -
         ``Settings.from_environment()`` for that.
     **fields
         Settings fields given by name (``db_path``, ``api_key``, ``max_body_bytes``,
-        ``max_trace_points``, ``network_cache_size``, ...); they replace those of
-        ``settings``.
+        ``max_trace_points``, ``work_workers``, ``work_budget_s``, ...); they replace those
+        of ``settings``.
 
     Returns
     -------
     fastapi.FastAPI
-        With ``state.settings`` and ``state.repository`` (the store and its caches).
+        With ``state.settings``, ``state.repository`` (the store and its caches),
+        ``state.work`` (the :class:`api.core.work.WorkPool` of every computation) and
+        ``state.readiness`` (the kernel warm-up, started by the lifespan).
 
     Raises
     ------
@@ -88,19 +94,39 @@ def create_app(settings: Settings | str | os.PathLike | None = None, **fields) -
         network_cache_size=settings.network_cache_size,
         vehicle_cache_size=settings.vehicle_cache_size,
     )
+    readiness = Readiness()
+
+    @asynccontextmanager
+    async def lifespan(app):
+        readiness.start(settings.warm_up)
+        yield
+        app.state.work.shutdown()
+
     app = FastAPI(
         title="evplan",
-        version=API_VERSION,
+        version=package_version(),
         description=_DESCRIPTION,
         separate_input_output_schemas=False,
+        lifespan=lifespan,
     )
     app.state.settings = settings
     app.state.repository = repository
+    app.state.readiness = readiness
+    app.state.work = WorkPool(settings.work_workers, settings.work_queue, settings.work_budget_s)
+    app.add_middleware(MethodsAndMediaTypes, router=app, other_media_types=("/v1/estimates",))
     app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes)
     install_error_handlers(app)
-    for module in (health, routes, networks, vehicles, estimates, calibrations):
+    for module in (health, routes, networks, vehicles, estimates, calibrations, page):
         app.include_router(module.router)
-    _document_models(app, estimates.REQUEST_MODELS)
+    _document_models(
+        app,
+        (
+            *estimates.REQUEST_MODELS,
+            *routes.REQUEST_MODELS,
+            *calibrations.REQUEST_MODELS,
+            *networks.REQUEST_MODELS,
+        ),
+    )
     return app
 
 

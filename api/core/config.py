@@ -15,10 +15,22 @@ from typing import Literal
 from pydantic import AliasChoices, Field, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
-__all__ = ["API_VERSION", "ENV_PREFIX", "LogLevel", "Settings"]
+__all__ = ["API_VERSION", "ENV_PREFIX", "LogLevel", "Settings", "package_version"]
 
 API_VERSION = "1.0.0"
-"""Version of the HTTP API (the ``/v1`` paths), reported by ``/healthz`` and OpenAPI."""
+"""Version of the HTTP API (the ``/v1`` paths), reported by ``/healthz`` as ``api_version``."""
+
+
+def package_version() -> str:
+    """The installed ``evplan`` package's version (its metadata), reported by ``/healthz``
+    and OpenAPI; ``"unknown"`` when the package is not installed."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("evplan")
+    except PackageNotFoundError:
+        return "unknown"
+
 
 ENV_PREFIX = "EVPLAN_"
 """Prefix of the environment variables of :class:`Settings`."""
@@ -46,6 +58,19 @@ class Settings(BaseSettings):
         Largest accepted request body [bytes]; larger gets 413.
     max_trace_points : int
         Largest accepted GNSS trace [samples]; larger gets 413.
+    max_upload_bytes : int
+        Largest uploaded trace file after decompression [bytes]; larger gets 413 as soon
+        as that many bytes have been decompressed.
+    work_workers : int
+        Computations (route searches, estimates, calibrations, observations) run at once
+        [threads].
+    work_queue : int
+        Computations that may wait for a worker [requests]; more get 503.
+    work_budget_s : float
+        Longest a computation may wait and run [s]; longer gets 503 naming the budget.
+    warm_up : bool
+        Compile (or load from numba's cache) the planner's kernels in the background at
+        start; ``/readyz`` answers 503 until done.
     network_cache_size : int
         Loaded networks (and observation stores) kept in memory [networks].
     vehicle_cache_size : int
@@ -68,6 +93,15 @@ class Settings(BaseSettings):
     api_key: str | None = Field(None, description="Key every write must carry; None: no key")
     max_body_bytes: int = Field(64 * 1024 * 1024, gt=0, description="Largest body [bytes]")
     max_trace_points: int = Field(200_000, ge=2, description="Largest trace [samples]")
+    max_upload_bytes: int = Field(
+        256 * 1024 * 1024, gt=0, description="Largest trace file after decompression [bytes]"
+    )
+    work_workers: int = Field(2, ge=1, le=256, description="Computations at once [threads]")
+    work_queue: int = Field(16, ge=0, le=100_000, description="Computations waiting [requests]")
+    work_budget_s: float = Field(
+        60.0, gt=0, le=86_400, allow_inf_nan=False, description="Budget per computation [s]"
+    )
+    warm_up: bool = Field(True, description="Compile the planner kernels at start")
     network_cache_size: int = Field(16, ge=1, description="Loaded networks kept [networks]")
     vehicle_cache_size: int = Field(256, ge=1, description="Parsed vehicles kept [vehicles]")
     host: str = Field("127.0.0.1", min_length=1, description="Interface to bind")

@@ -45,6 +45,7 @@ __all__ = [
     "ApiError",
     "InvalidInput",
     "NotFound",
+    "Overloaded",
     "TooLarge",
     "Unauthorized",
     "PreconditionFailed",
@@ -125,6 +126,15 @@ class PreconditionFailed(ApiError):
     """412: ``If-Match`` / ``If-None-Match`` does not hold."""
 
     status, kind = 412, "precondition_failed"
+
+
+class Overloaded(ApiError):
+    """503: the worker pool is full or the request ran over its work budget."""
+
+    status, kind = 503, "overloaded"
+
+    def __init__(self, msg: str, retry_after_s: int = 1, loc: Loc = ()):
+        super().__init__(msg, loc, headers={"Retry-After": str(int(retry_after_s))})
 
 
 class UnsupportedMediaType(ApiError):
@@ -249,6 +259,7 @@ _DESCRIPTIONS = {
     413: "Body or trace too large",
     415: "Unsupported media type",
     422: "Invalid input; loc names the field",
+    503: "Busy, over the work budget, or not ready yet (Retry-After says when to retry)",
 }
 
 

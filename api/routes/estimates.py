@@ -6,7 +6,6 @@ import json
 from typing import Any
 
 from fastapi import APIRouter, Request
-from fastapi.concurrency import run_in_threadpool
 from starlette.datastructures import UploadFile
 from starlette.exceptions import HTTPException
 
@@ -15,7 +14,13 @@ from ..deps import RepositoryDep, SettingsDep
 from ..schemas.requests import ID_PATTERN, EstimateRequest
 from ..schemas.responses import EstimateResponse
 from ..services.estimates import estimate, parse_estimate_fields, parse_estimate_json
-from ..services.traces import TRACE_FORMATS, check_points, format_from_name, read_uploaded_trace
+from ..services.traces import (
+    TRACE_FORMATS,
+    check_points,
+    format_from_name,
+    read_upload_bytes,
+    read_uploaded_trace,
+)
 
 __all__ = ["router", "MULTIPART_SCHEMA", "REQUEST_MODELS"]
 
@@ -59,8 +64,9 @@ MULTIPART_SCHEMA = {
 _FORM_FIELDS = ("vehicle_id", "terrain", "method", "Q", "auto_q", "speed_scale", "include_series")
 
 
-async def _from_form(request: Request, max_points: int):
-    """The request and trace of a multipart upload (the file read off the event loop)."""
+async def _from_form(request: Request, settings):
+    """The request and the uploaded file of a multipart upload (the file is read, with the
+    limits of :func:`api.services.traces.read_upload_bytes`, in the worker pool)."""
     try:
         form = await request.form(max_files=1, max_fields=20)
     except HTTPException:  # 413 of the body limit, the form parser's own 400
@@ -91,16 +97,13 @@ async def _from_form(request: Request, max_points: int):
             f"format must be one of {', '.join(TRACE_FORMATS)}", ("body", "format"), type="enum"
         )
     req = parse_estimate_fields(fields)  # pydantic errors: 422 at the form's fields
-    data = await upload.read()
-    trace = await run_in_threadpool(read_uploaded_trace, data, fmt)
-    check_points(len(trace), max_points, ("body", "file"))
-    return req, trace
+    return req, upload, fmt
 
 
 @router.post(
     "",
     response_model=EstimateResponse,
-    responses=error_responses(404, 413, 415, 422),
+    responses=error_responses(404, 413, 415, 422, 503),
     summary="Power and trip energy from a GNSS trace",
     openapi_extra={
         "requestBody": {
@@ -118,11 +121,21 @@ async def post_estimate(request: Request, repository: RepositoryDep, settings: S
     (``q_rule``) and the noise estimate. ``auto_q: "speed"`` chooses Q against the trace's
     independent speed (``speed_mps``; for NMEA uploads the RMC speed over ground).
 
-    The body is read here; parsing, validation and the estimate run in a worker thread."""
+    The body is read here; parsing (an upload with its decompressed-size and row limits),
+    validation and the estimate run in the worker pool (503 past its budget)."""
     ctype = request.headers.get("content-type", "").split(";")[0].strip().lower()
+    work = request.app.state.work
     if ctype == "multipart/form-data":
-        req, trace = await _from_form(request, settings.max_trace_points)
-        return await run_in_threadpool(estimate, repository, req, trace, "file")
+        req, upload, fmt = await _from_form(request, settings)
+
+        def from_file():
+            max_points = settings.max_trace_points
+            data = read_upload_bytes(upload.file, settings.max_upload_bytes, max_points)
+            trace = read_uploaded_trace(data, fmt)
+            check_points(len(trace), max_points, ("body", "file"))
+            return estimate(repository, req, trace, "file")
+
+        return await work.run(from_file)
     if ctype in ("application/json", "") or ctype.endswith("+json"):
         raw = await request.body()
 
@@ -130,7 +143,7 @@ async def post_estimate(request: Request, repository: RepositoryDep, settings: S
             req, trace = parse_estimate_json(raw, settings.max_trace_points)
             return estimate(repository, req, trace, "json")
 
-        return await run_in_threadpool(from_json)
+        return await work.run(from_json)
     raise UnsupportedMediaType(
         f"unsupported content type {ctype!r}: send JSON or multipart/form-data",
         ("header", "content-type"),

@@ -26,6 +26,7 @@ from planner.models import NetworkSpec
 
 __all__ = [
     "ID_PATTERN",
+    "json_body",
     "DocId",
     "CALIBRATED_FIELDS",
     "CalibrationRequest",
@@ -42,9 +43,19 @@ ID_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9._-]{0,127}$"
 DocId = Annotated[str, Field(pattern=ID_PATTERN, description="Stored document id")]
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 
+#: Most samples a JSON trace may hold (the service's ``max_trace_points`` may be lower).
+MAX_TRACE_SAMPLES = 1_000_000
+
 
 class _Request(BaseModel):
     model_config = ConfigDict(extra="forbid")
+
+
+def json_body(model: type[BaseModel]) -> dict:
+    """``openapi_extra`` of an operation that reads ``model`` as its JSON body itself (parsed
+    once, in the worker pool): the request body refers to the model's component."""
+    ref = {"$ref": f"#/components/schemas/{model.__name__}"}
+    return {"requestBody": {"required": True, "content": {"application/json": {"schema": ref}}}}
 
 
 def _exactly_one(model, a: str, b: str) -> None:
@@ -66,7 +77,9 @@ class RouteRequest(_Request):
     origin: str = Field(min_length=1, description="Origin node id")
     destination: str = Field(min_length=1, description="Destination node id")
     objective: Literal["time", "energy"] = "time"
-    payload_kg: float = Field(0.0, ge=0, allow_inf_nan=False, description="Payload [kg]")
+    payload_kg: float = Field(
+        0.0, ge=0, le=1e7, allow_inf_nan=False, description="Payload [kg], at most 1e7"
+    )
 
     @model_validator(mode="after")
     def _one_network_one_vehicle(self):
@@ -79,17 +92,42 @@ class RouteRequest(_Request):
 # traces, estimates, observations
 # --------------------------------------------------------------------------------------------
 class TraceIn(_Request):
-    """A GNSS trace: sample times and WGS84 positions, same length, times strictly increasing."""
+    """A GNSS trace: sample times and WGS84 positions, times strictly increasing.
 
-    time_s: list[Finite] = Field(min_length=2, description="Sample times [s], strictly increasing")
-    lat_deg: list[Annotated[float, Field(ge=-90, le=90)]] = Field(description="Latitude [deg]")
-    lon_deg: list[Annotated[float, Field(ge=-180, le=180)]] = Field(description="Longitude [deg]")
-    elevation_m: list[Finite] | None = Field(None, description="Height [m]")
-    power_w: list[Finite] | None = Field(
-        None, description="Measured electrical power, if monitored [W]"
+    Every array present has as many samples as ``time_s`` (at most 1,000,000; the service's
+    ``max_trace_points`` may be lower: 413)."""
+
+    model_config = ConfigDict(
+        extra="forbid",
+        json_schema_extra={
+            "description": "A GNSS trace. Every array present must have exactly as many "
+            "samples as time_s (equal lengths; checked, 422 naming the array), time_s "
+            "strictly increasing."
+        },
     )
-    speed_mps: list[Annotated[float, Field(ge=0, allow_inf_nan=False)]] | None = Field(
+
+    time_s: list[Annotated[float, Field(ge=-1e11, le=1e11, allow_inf_nan=False)]] = Field(
+        min_length=2,
+        max_length=MAX_TRACE_SAMPLES,
+        description="Sample times [s], strictly increasing, |t| <= 1e11",
+    )
+    lat_deg: list[Annotated[float, Field(ge=-90, le=90)]] = Field(
+        max_length=MAX_TRACE_SAMPLES, description="Latitude [deg]"
+    )
+    lon_deg: list[Annotated[float, Field(ge=-180, le=180)]] = Field(
+        max_length=MAX_TRACE_SAMPLES, description="Longitude [deg]"
+    )
+    elevation_m: list[Annotated[float, Field(ge=-1e5, le=1e5, allow_inf_nan=False)]] | None = Field(
+        None, max_length=MAX_TRACE_SAMPLES, description="Height [m], |h| <= 1e5"
+    )
+    power_w: list[Annotated[float, Field(ge=-1e9, le=1e9, allow_inf_nan=False)]] | None = Field(
         None,
+        max_length=MAX_TRACE_SAMPLES,
+        description="Measured electrical power, if monitored [W], |P| <= 1e9",
+    )
+    speed_mps: list[Annotated[float, Field(ge=0, le=1e3, allow_inf_nan=False)]] | None = Field(
+        None,
+        max_length=MAX_TRACE_SAMPLES,
         description="An independent speed over ground (on-board / CAN, a receiver's Doppler "
         'speed), if logged [m/s]; used by calibrations with speed_source "speed" and by '
         'estimates with auto_q "speed" (to choose Q), ignored by observations',
@@ -172,10 +210,12 @@ class EstimateRequest(_Request):
 class ObservationRequest(_Request):
     """GNSS traces of traversals of a stored network, to update per-edge consumption."""
 
-    traces: list[TraceIn] = Field(min_length=1)
+    traces: list[TraceIn] = Field(min_length=1, max_length=1000)
     vehicle: Vehicle | None = Field(None, description="Inline vehicle (or give vehicle_id)")
     vehicle_id: DocId | None = Field(None, description="Id of a stored vehicle")
-    payload_kg: float = Field(0.0, ge=0, allow_inf_nan=False, description="Payload [kg]")
+    payload_kg: float = Field(
+        0.0, ge=0, le=1e7, allow_inf_nan=False, description="Payload [kg], at most 1e7"
+    )
 
     @model_validator(mode="after")
     def _one_vehicle(self):

@@ -8,13 +8,14 @@ from __future__ import annotations
 
 from typing import Any, Literal
 
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from energy_model.vehicle import Vehicle
-from planner.models import Answer, NetworkSpec
+from planner.models import Answer, ChargingStop, NetworkSpec
 
 __all__ = [
     "Answer",
+    "RouteAnswer",
     "CalibrationResponse",
     "Deleted",
     "ErrorBody",
@@ -22,6 +23,7 @@ __all__ = [
     "EstimateResponse",
     "EstimateSeries",
     "Health",
+    "Readiness",
     "NetworkDocument",
     "NetworkInfo",
     "NetworkPage",
@@ -52,8 +54,15 @@ class ErrorBody(BaseModel):
 
 class Health(BaseModel):
     status: Literal["ok"]
-    version: str
+    version: str = Field(description="Version of the installed evplan package")
+    api_version: str = Field(description="Version of the HTTP API (the /v1 paths)")
     database: str = Field(description='"sqlite" file or "memory"')
+
+
+class Readiness(BaseModel):
+    ready: bool = Field(description="The planner's kernels are compiled")
+    warm_up_s: float | None = Field(None, description="Time the warm-up took [s], once done")
+    detail: str = Field(description='"ready", "warming up" or why the warm-up failed')
 
 
 # --------------------------------------------------------------------------------------------
@@ -97,12 +106,61 @@ class NetworkPage(_Page):
 
 
 class VehicleDocument(_Stored):
-    vehicle: Vehicle
+    vehicle: Vehicle | None = Field(
+        description="The stored vehicle; null only in a list item whose stored body is no "
+        "longer a valid vehicle (then problem says why)"
+    )
     created: bool | None = Field(None, description="On PUT: true if the id was new")
+    problem: str | None = Field(
+        None,
+        description="In a list: why the stored body is not a valid vehicle any more (stored "
+        "by an older version); PUT it again to repair it",
+    )
 
 
 class VehiclePage(_Page):
     items: list[VehicleDocument]
+
+
+# --------------------------------------------------------------------------------------------
+# routes
+# --------------------------------------------------------------------------------------------
+class RouteStop(ChargingStop):
+    model_config = ConfigDict(allow_inf_nan=False)
+
+    energy_wh: float = Field(ge=0, description="Energy added [Wh]")
+    duration_s: float = Field(ge=0, description="Charging time [s]")
+    soc_arrival: float = Field(ge=0, le=1, description="SoC on arrival [-]")
+    soc_departure: float = Field(ge=0, le=1, description="SoC on departure [-]")
+
+
+class RouteAnswer(Answer):
+    """The planner's :class:`planner.models.Answer` as the service answers it: every figure
+    finite, and a feasible answer has its energy, times and final SoC (each finite, times
+    non-negative, SoC in 0-1). That the SoC obeys the battery's reserve is checked by
+    :func:`api.services.planning.checked_answer`, which knows the battery."""
+
+    model_config = ConfigDict(allow_inf_nan=False)
+
+    charging_stops: list[RouteStop] = Field(default_factory=list)
+    energy_wh: float | None = Field(None, description="Energy drawn from the battery [Wh]")
+    drive_time_s: float | None = Field(None, ge=0, description="Driving time [s]")
+    charge_time_s: float | None = Field(None, ge=0, description="Charging time [s]")
+    total_time_s: float | None = Field(None, ge=0, description="Driving plus charging [s]")
+    soc_final: float | None = Field(None, ge=0, le=1, description="SoC on arrival [-]")
+    extra_start_energy_wh: float | None = Field(
+        None, ge=0, description="When short of energy: least extra start energy that would do [Wh]"
+    )
+
+    @model_validator(mode="after")
+    def _feasible_has_figures(self):
+        if self.feasible:
+            for name in ("energy_wh", "drive_time_s", "charge_time_s", "total_time_s"):
+                if getattr(self, name) is None:
+                    raise ValueError(f"a feasible answer has {name}")
+            if self.soc_final is None:
+                raise ValueError("a feasible answer has soc_final")
+        return self
 
 
 # --------------------------------------------------------------------------------------------

@@ -19,9 +19,9 @@ from energy_model.vehicle import Vehicle
 from planner.models import NetworkSpec
 
 from ..core.conditions import Conditions, not_modified, parse_etags
-from ..core.errors import NotFound
+from ..core.errors import InvalidInput, NotFound
 from ..core.store import Document, VersionConflict
-from .repository import NETWORK, OBSERVATIONS, VEHICLE, Repository
+from .repository import NETWORK, OBSERVATIONS, VEHICLE, Repository, stored_problem
 
 __all__ = ["DocumentKind", "Documents", "NETWORKS", "VEHICLES", "page"]
 
@@ -134,20 +134,38 @@ class Documents:
         ------
         NotFound
             No such id (a malformed ``If-None-Match`` is 422 in any case).
+        InvalidInput
+            The stored body is not valid any more (stored by an older version, e.g. with a
+            NaN stored as null): 422 at the id, naming the stored field.
         """
         doc = self.repository.store.get(self.kind.kind, doc_id)
         if doc is None:
             parse_etags(if_none_match, "if-none-match")
             raise NotFound(self.kind.kind, doc_id, self._loc())
+        problem = stored_problem(self.kind.model, doc)
+        if problem is not None:
+            raise InvalidInput(
+                f"stored {self.kind.kind} {doc_id!r} (version {doc.version}) is not a valid "
+                f"{self.kind.kind} any more: {problem}; store it again with PUT",
+                self._loc(),
+                type="stored_invalid",
+            )
         return doc, not_modified(if_none_match, doc.version)
 
     def list(self, limit: int, offset: int) -> dict:
         """One page: ``{"items": [...], "total", "limit", "offset", "next_offset"}``, the items
-        as :meth:`fields` (with the bodies when the kind lists them)."""
+        as :meth:`fields` (with the bodies when the kind lists them; a stored body that is
+        not valid any more is listed as null with ``problem`` saying why)."""
         items, total = self.repository.store.list(
             self.kind.kind, limit=limit, offset=offset, bodies=self.kind.list_bodies
         )
-        rows = [self.fields(d, body=self.kind.list_bodies) for d in items]
+        rows = []
+        for d in items:
+            problem = stored_problem(self.kind.model, d) if self.kind.list_bodies else None
+            if problem is None:
+                rows.append(self.fields(d, body=self.kind.list_bodies))
+            else:  # stored by an older version: listed, with why it is not valid
+                rows.append({**self.fields(d), self.kind.kind: None, "problem": problem})
         return {"items": rows, **page(total, limit, offset, len(items))}
 
     def fields(self, doc: Document, *, body: bool = False, created: bool | None = None) -> dict:

@@ -8,16 +8,47 @@ from collections.abc import Sequence
 from energy_model.vehicle import Vehicle
 
 from ..core.cache import RevisionCache
-from ..core.errors import NotFound
+from ..core.errors import InvalidInput, NotFound
 from ..core.store import Store
 
-__all__ = ["NETWORK", "VEHICLE", "OBSERVATIONS", "LOOK_UP", "Repository"]
+__all__ = ["NETWORK", "VEHICLE", "OBSERVATIONS", "LOOK_UP", "Repository", "stored_problem"]
 
 #: Store kinds of the documents.
 NETWORK, VEHICLE, OBSERVATIONS = "network", "vehicle", "observations"
 
 #: Revision argument meaning "ask the store" (``None`` means the document is absent).
 LOOK_UP = -1
+
+
+def stored_problem(model, doc) -> str | None:
+    """Why a stored body is not a valid ``model`` any more (stored by an older version that
+    accepted what is refused now, e.g. NaN stored as null), or None when it is valid."""
+    from pydantic import ValidationError
+
+    from energy_model.checks import format_location
+
+    try:
+        model.model_validate_json(doc.body)
+    except ValidationError as exc:
+        e = exc.errors()[0]
+        return f"{format_location(e['loc']) or 'body'}: {e['msg']}"
+    return None
+
+
+def stored_vehicle(doc, loc) -> Vehicle:
+    """The :class:`Vehicle` of a stored document, or 422 at ``loc`` naming the stored field."""
+    from pydantic import ValidationError
+
+    try:
+        return Vehicle.model_validate_json(doc.body)
+    except ValidationError:
+        problem = stored_problem(Vehicle, doc)
+        raise InvalidInput(
+            f"stored vehicle {doc.id!r} (version {doc.version}) is not a valid vehicle: "
+            f"{problem}; store it again with PUT",
+            loc,
+            type="stored_invalid",
+        ) from None
 
 
 class Repository:
@@ -121,7 +152,7 @@ class Repository:
             doc = self.store.get(VEHICLE, vehicle_id)
             if doc is None:
                 raise NotFound("vehicle", vehicle_id, loc)
-            return Vehicle.model_validate_json(doc.body)
+            return stored_vehicle(doc, loc)
 
         return self.caches[VEHICLE].get(vehicle_id, rev, load)
 

@@ -14,6 +14,7 @@ __all__ = [
     "check_points",
     "check_speed_channel",
     "format_from_name",
+    "read_upload_bytes",
     "read_uploaded_trace",
     "trace_from_model",
 ]
@@ -42,8 +43,147 @@ def format_from_name(filename: str | None) -> str | None:
     return next((f for f in TRACE_FORMATS if name.endswith("." + f)), None)
 
 
+#: Bytes read from an upload (or produced by decompression) at a time [bytes].
+CHUNK_BYTES = 64 * 1024
+
+_GZIP_MAGIC = b"\x1f\x8b"
+
+
+class _Counter:
+    """Counts the rows of a trace file as its bytes go by: lines (CSV, NMEA) or GPX track
+    points, whichever is more, so that the row cap is enforced while reading."""
+
+    def __init__(self):
+        self.lines = 0
+        self.points = 0
+        self._tail = b""
+
+    def feed(self, chunk: bytes) -> int:
+        self.lines += chunk.count(b"\n")
+        text = self._tail + chunk
+        self.points += text.count(b"<trkpt") - self._tail.count(b"<trkpt")
+        self._tail = text[-5:]
+        return max(self.lines, self.points)
+
+
+def _chunks(stream):
+    while True:
+        chunk = stream.read(CHUNK_BYTES)
+        if not chunk:
+            return
+        yield chunk
+
+
+def _gunzip(chunks, read: list[int]):
+    """Decompress gzip ``chunks`` (members one after another) in pieces of at most
+    :data:`CHUNK_BYTES`; ``read[0]`` counts the compressed bytes consumed."""
+    import zlib
+
+    d = zlib.decompressobj(wbits=31)
+    for chunk in chunks:
+        read[0] += len(chunk)
+        data = chunk
+        while data:
+            out = d.decompress(data, CHUNK_BYTES)
+            if out:
+                yield out
+            data = d.unconsumed_tail
+            if d.eof:
+                rest = d.unused_data
+                d = zlib.decompressobj(wbits=31)
+                data = rest + data if rest else data
+        # a member may still hold output without more input
+    while True:
+        out = d.decompress(b"", CHUNK_BYTES) if not d.eof else b""
+        if not out:
+            return
+        yield out
+
+
+def read_upload_bytes(stream, max_bytes: int, max_points: int, loc=("body", "file")) -> bytes:
+    """The bytes of an uploaded trace file, gunzipped (nested gzip too), read in chunks.
+
+    Reading stops with 413 as soon as the decompressed bytes pass ``max_bytes`` or the rows
+    (lines, or GPX track points) pass ``max_points`` plus one header line: a gzip bomb or a
+    file of millions of rows costs at most about ``max_bytes`` of memory and is not parsed.
+
+    Parameters
+    ----------
+    stream : binary file-like object
+        The upload (read from its current position).
+    max_bytes : int
+        Largest decompressed size [bytes].
+    max_points : int
+        Largest trace [samples].
+    loc : sequence
+        Where the file is in the request.
+
+    Raises
+    ------
+    TooLarge
+        413 naming the limit and how much was read before stopping.
+    """
+    import io
+
+    first = stream.read(CHUNK_BYTES)
+    data = first
+    levels = 0
+    while data[:2] == _GZIP_MAGIC and levels < 4:
+        levels += 1
+        source = _chunks(stream) if levels == 1 else _chunks(io.BytesIO(b""))
+        read = [0]
+        counter = _Counter()
+        out = bytearray()
+        for piece in _gunzip(_prepend(data, source), read):
+            out += piece
+            if len(out) > max_bytes:
+                raise TooLarge(
+                    f"the uploaded trace is over {max_bytes} bytes after decompression "
+                    f"(max_upload_bytes); stopped after {len(out)} decompressed bytes from "
+                    f"{read[0]} compressed bytes",
+                    loc,
+                )
+            if counter.feed(piece) > max_points + 1:
+                raise TooLarge(
+                    f"the uploaded trace has more than {max_points} rows (max_trace_points); "
+                    f"stopped after {len(out)} decompressed bytes",
+                    loc,
+                )
+        data = bytes(out)
+        stream = io.BytesIO(b"")
+    if levels:
+        return data
+    out = bytearray(first)
+    counter = _Counter()
+    counter.feed(first)
+    for chunk in _chunks(stream):
+        out += chunk
+        if len(out) > max_bytes:
+            raise TooLarge(
+                f"the uploaded trace is over {max_bytes} bytes (max_upload_bytes); stopped "
+                f"after {len(out)} bytes",
+                loc,
+            )
+        if counter.feed(chunk) > max_points + 1:
+            raise TooLarge(
+                f"the uploaded trace has more than {max_points} rows (max_trace_points); "
+                f"stopped after {len(out)} bytes",
+                loc,
+            )
+    if counter.feed(b"") > max_points + 1 or len(out) > max_bytes:
+        raise TooLarge(f"the uploaded trace has more than {max_points} rows", loc)
+    return bytes(out)
+
+
+def _prepend(first: bytes, rest):
+    yield first
+    yield from rest
+
+
 def read_uploaded_trace(data: bytes, fmt: str | None) -> Trace:
     """An uploaded trace file (gzip too); ``fmt`` None tells the format from the content.
+
+    ``data`` should come from :func:`read_upload_bytes` (limits enforced while reading).
 
     Raises
     ------

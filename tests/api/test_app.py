@@ -110,7 +110,7 @@ def test_healthz_and_docs(client):
     assert r.json()["database"] == "memory"
     assert client.get("/docs").status_code == 200
     schema = client.get("/openapi.json").json()
-    assert all(p == "/healthz" or p.startswith("/v1/") for p in schema["paths"])
+    assert all(p in ("/healthz", "/readyz") or p.startswith("/v1/") for p in schema["paths"])
     # every operation declares its success response model
     for path, ops in schema["paths"].items():
         for method, op in ops.items():

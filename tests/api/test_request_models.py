@@ -125,7 +125,7 @@ def test_trace_accepted_iff_consistent(tr):
         and all(b > a for a, b in zip(t, t[1:], strict=False))
         and all(-90 <= x <= 90 for x in lat)
         and all(-180 <= x <= 180 for x in lon)
-        and (z is None or (len(z) == n and all(math.isfinite(x) for x in z)))
+        and (z is None or (len(z) == n and all(math.isfinite(x) and abs(x) <= 1e5 for x in z)))
     )
     try:
         model = TraceIn.model_validate(tr)

@@ -1,0 +1,178 @@
+"""The bounded worker pool: with every worker busy on slow route queries, a real server on
+loopback still answers ``/healthz``, ``/readyz`` and cheap requests; a full queue and a
+request over its budget get 503 naming the limit; the pool's own unit behaviour."""
+
+from __future__ import annotations
+
+import asyncio
+import socket
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+
+import httpx
+import pytest
+import uvicorn
+
+import api.routes.routes
+from api.app import create_app
+from api.core.errors import Overloaded
+from api.core.work import WorkPool
+from tests.api.test_app import small_network, vehicle
+
+ROUTE = {"network_id": "farm", "vehicle_id": "ute", "origin": "A", "destination": "F"}
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _serve(app):
+    port = _free_port()
+    config = uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning")
+    srv = uvicorn.Server(config)
+    thread = threading.Thread(target=srv.run, daemon=True)
+    thread.start()
+    deadline = time.monotonic() + 30
+    while not srv.started:
+        if not thread.is_alive() or time.monotonic() > deadline:
+            raise RuntimeError("the server did not start")
+        time.sleep(0.05)
+    return srv, thread, f"http://127.0.0.1:{port}"
+
+
+@pytest.fixture
+def saturated(monkeypatch):
+    """A server with 2 workers and 1 queue place, route work blocked until released."""
+    app = create_app(None, work_workers=2, work_queue=1, work_budget_s=30.0)
+    srv, thread, url = _serve(app)
+    release = threading.Event()
+    running = threading.Semaphore(0)
+    original = api.routes.routes.plan_route
+
+    def slow(repository, req):
+        running.release()
+        release.wait(30)
+        return original(repository, req)
+
+    with httpx.Client(base_url=url, timeout=30) as c:
+        assert c.put("/v1/networks/farm", json=small_network()).status_code == 201
+        assert c.put("/v1/vehicles/ute", json=vehicle()).status_code == 201
+        assert c.post("/v1/routes", json=ROUTE).status_code == 200
+    monkeypatch.setattr(api.routes.routes, "plan_route", slow)
+    try:
+        yield app, url, release, running
+    finally:
+        release.set()
+        srv.should_exit = True
+        thread.join(10)
+
+
+def test_health_and_cheap_requests_answer_while_the_pool_is_saturated(saturated):
+    app, url, release, running = saturated
+    with ThreadPoolExecutor(3) as clients, httpx.Client(base_url=url, timeout=30) as c:
+        slow = [clients.submit(httpx.post, url + "/v1/routes", json=ROUTE, timeout=60)]
+        slow.append(clients.submit(httpx.post, url + "/v1/routes", json=ROUTE, timeout=60))
+        assert running.acquire(timeout=10) and running.acquire(timeout=10)  # both workers busy
+        slow.append(clients.submit(httpx.post, url + "/v1/routes", json=ROUTE, timeout=60))
+        deadline = time.monotonic() + 10
+        while app.state.work.pending < 3 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert app.state.work.pending == 3  # 2 running, 1 queued: the pool is full
+        for _ in range(20):
+            h = c.get("/healthz")
+            assert h.status_code == 200 and h.json()["status"] == "ok"
+            assert c.get("/v1/vehicles/ute").status_code == 200
+            assert c.get("/v1/networks").json()["total"] == 1
+            assert c.get("/readyz").status_code in (200, 503)
+        # one more computation is refused at once, naming the limits
+        busy = c.post("/v1/routes", json=ROUTE)
+        assert busy.status_code == 503, busy.text
+        assert "busy" in busy.json()["detail"][0]["msg"]
+        assert busy.headers["retry-after"] == "1"
+        # the health checks came back while the slow queries were still being computed
+        assert not any(f.done() for f in slow)
+        release.set()
+        answers = [f.result(60) for f in slow]
+    assert [a.status_code for a in answers] == [200, 200, 200]
+    assert all(a.json()["feasible"] for a in answers)
+
+
+def test_a_request_over_its_budget_is_503_naming_the_budget(monkeypatch):
+    app = create_app(None, work_workers=1, work_queue=0, work_budget_s=0.5)
+    srv, thread, url = _serve(app)
+    release = threading.Event()
+    original = api.routes.routes.plan_route
+
+    def slow(repository, req):
+        release.wait(30)
+        return original(repository, req)
+
+    try:
+        with httpx.Client(base_url=url, timeout=30) as c:
+            assert c.put("/v1/networks/farm", json=small_network()).status_code == 201
+            assert c.put("/v1/vehicles/ute", json=vehicle()).status_code == 201
+            monkeypatch.setattr(api.routes.routes, "plan_route", slow)
+            r = c.post("/v1/routes", json=ROUTE)
+            assert r.status_code == 503, r.text
+            msg = r.json()["detail"][0]["msg"]
+            assert "work budget of 0.5 s" in msg and "EVPLAN_WORK_BUDGET_S" in msg
+            assert c.get("/healthz").status_code == 200
+            release.set()
+            deadline = time.monotonic() + 10
+            while app.state.work.pending and time.monotonic() < deadline:
+                time.sleep(0.01)
+            monkeypatch.setattr(api.routes.routes, "plan_route", original)
+            assert c.post("/v1/routes", json=ROUTE).status_code == 200  # the slot is free again
+    finally:
+        release.set()
+        srv.should_exit = True
+        thread.join(10)
+
+
+# --------------------------------------------------------------------------------------------
+# the pool itself
+# --------------------------------------------------------------------------------------------
+def test_the_pool_runs_at_most_its_workers_at_once():
+    pool = WorkPool(workers=3, queue=100, budget_s=30)
+    lock = threading.Lock()
+    state = {"now": 0, "most": 0}
+
+    def work(i):
+        with lock:
+            state["now"] += 1
+            state["most"] = max(state["most"], state["now"])
+        time.sleep(0.01)
+        with lock:
+            state["now"] -= 1
+        return i * i
+
+    async def main():
+        return await asyncio.gather(*(pool.run(work, i) for i in range(30)))
+
+    assert asyncio.run(main()) == [i * i for i in range(30)]
+    assert state["most"] == 3
+    assert pool.pending == 0
+    pool.shutdown()
+
+
+def test_the_pool_passes_exceptions_through_and_refuses_past_its_queue():
+    pool = WorkPool(workers=1, queue=0, budget_s=30)
+    gate = threading.Event()
+
+    async def main():
+        with pytest.raises(ZeroDivisionError):
+            await pool.run(lambda: 1 / 0)
+        first = asyncio.ensure_future(pool.run(gate.wait, 10))
+        while pool.pending == 0:
+            await asyncio.sleep(0.001)
+        with pytest.raises(Overloaded) as info:
+            await pool.run(lambda: 1)
+        assert info.value.status_code == 503
+        gate.set()
+        assert await first is True
+
+    asyncio.run(main())
+    pool.shutdown()
