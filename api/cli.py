@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import json
+import os
 import sys
 
 # subcommand -> module in api.commands
@@ -58,9 +60,18 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # the reader went away (``evplan route ... | head -1``): no traceback; stdout is
+        # pointed at devnull so that the interpreter's final flush does not fail again
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 1
     except (ValueError, FileNotFoundError, KeyError) as exc:
         # Clear one-line errors for bad input; tracebacks are for bugs.
         msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
+        if getattr(args, "json", False):  # programs read one JSON object on stdout
+            error = {"error": str(msg), "command": args.command, "exit_code": 2}
+            print(json.dumps(error))
         print(f"evplan {args.command}: error: {msg}", file=sys.stderr)
         return 2
 
