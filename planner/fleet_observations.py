@@ -319,8 +319,9 @@ def observe_fleet(
 
 
 def write_observations(result: Mapping, path) -> Path:
-    """Write observations: JSON ``{"records": [...], ...}`` (the body the HTTP API takes), or
-    a Parquet / CSV table of the records (``.parquet``, ``.csv``)."""
+    """Write observations: JSON ``{"records": [...]}`` (the body of
+    ``POST /v1/networks/{id}/observations`` as it is), or a Parquet / CSV table of the records
+    (``.parquet``, ``.csv``)."""
     path = Path(path)
     records = list(result["records"])
     if path.suffix.lower() in (".parquet", ".csv"):
@@ -329,7 +330,7 @@ def write_observations(result: Mapping, path) -> Path:
         return write_table(records, path, RECORD_COLUMNS)
     if path.parent and not path.parent.exists():
         path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(dict(result), allow_nan=False) + "\n", encoding="utf-8")
+    path.write_text(json.dumps({"records": records}, allow_nan=False) + "\n", encoding="utf-8")
     return path
 
 

@@ -14,16 +14,20 @@ TIMEOUT_S = 120
 @contextmanager
 def two_worker_cluster():
     """``(client, cluster)`` of a LocalCluster with two worker processes on 127.0.0.1."""
+    import dask
     from distributed import Client, LocalCluster
 
-    cluster = LocalCluster(
-        n_workers=2,
-        threads_per_worker=1,
-        processes=True,
-        host="127.0.0.1",
-        dashboard_address="127.0.0.1:0",
-        silence_logs=logging.CRITICAL,
-    )
+    from energy_model.cluster import WORKER_PROFILE
+
+    with dask.config.set({WORKER_PROFILE: False}):  # as the commands' local cluster
+        cluster = LocalCluster(
+            n_workers=2,
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address="127.0.0.1:0",
+            silence_logs=logging.CRITICAL,
+        )
     client = Client(cluster, timeout=TIMEOUT_S)
     try:
         client.wait_for_workers(2, timeout=TIMEOUT_S)

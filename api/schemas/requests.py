@@ -33,6 +33,7 @@ __all__ = [
     "CalibrationTrial",
     "EstimateRequest",
     "ObservationRequest",
+    "ObservationRecordIn",
     "RouteRequest",
     "TraceIn",
     "VehicleBase",
@@ -207,10 +208,27 @@ class EstimateRequest(_Request):
         return value
 
 
-class ObservationRequest(_Request):
-    """GNSS traces of traversals of a stored network, to update per-edge consumption."""
+class ObservationRecordIn(_Request):
+    """Per-edge statistics of traversals (``evplan fleet observe``; the record format of
+    ``planner.observations.ObservationStore.to_records``), merged exactly."""
 
-    traces: list[TraceIn] = Field(min_length=1, max_length=1000)
+    source: str = Field(min_length=1, max_length=128)
+    target: str = Field(min_length=1, max_length=128)
+    payload_class: int = Field(ge=0, le=1_000_000)
+    payload_bin_kg: float = Field(250.0, gt=0, le=1e7, allow_inf_nan=False)
+    count: int = Field(ge=1, le=10**12)
+    mean_energy_wh: float = Field(ge=-1e9, le=1e9, allow_inf_nan=False)
+    m2_wh2: float = Field(0.0, ge=0, le=1e30, allow_inf_nan=False)
+
+
+class ObservationRequest(_Request):
+    """GNSS traces of traversals of a stored network, to update per-edge consumption; or
+    per-edge statistics already computed from traversals (``records``)."""
+
+    traces: list[TraceIn] | None = Field(None, min_length=1, max_length=1000)
+    records: list[ObservationRecordIn] | None = Field(
+        None, min_length=1, max_length=1_000_000, description="Per-edge statistics (no vehicle)"
+    )
     vehicle: Vehicle | None = Field(None, description="Inline vehicle (or give vehicle_id)")
     vehicle_id: DocId | None = Field(None, description="Id of a stored vehicle")
     payload_kg: float = Field(
@@ -219,7 +237,9 @@ class ObservationRequest(_Request):
 
     @model_validator(mode="after")
     def _one_vehicle(self):
-        _exactly_one(self, "vehicle", "vehicle_id")
+        _exactly_one(self, "traces", "records")
+        if self.traces is not None:
+            _exactly_one(self, "vehicle", "vehicle_id")
         return self
 
 

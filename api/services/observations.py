@@ -50,6 +50,8 @@ def record_observations(
     from planner.observations import ObservationStore, observations_from_trace
 
     network = repository.network(network_id, ("path", "network_id"))
+    if req.records is not None:  # statistics of `evplan fleet observe`: merged exactly
+        return _merge_statistics(repository, network_id, [r.model_dump() for r in req.records])
     vehicle = repository.vehicle(req.vehicle, req.vehicle_id)
     for i, t in enumerate(req.traces):
         check_points(len(t.time_s), max_points, ("body", "traces", i))
@@ -75,6 +77,25 @@ def record_observations(
         "traversals": int(sum(kw.get("count", 1) for kw in items)),
         "edges_updated": len({(kw["source"], kw["target"]) for kw in items}),
         "energy_wh": float(sum(kw["energy_wh"] * kw.get("count", 1) for kw in items)),
+        "version": doc.version,
+    }
+
+
+def _merge_statistics(repository: Repository, network_id: str, records: list[dict]) -> dict:
+    """Merge per-edge statistics into the stored ones (Chan et al.'s update)."""
+    from planner.fleet_observations import merge_records
+
+    def merge(current: Document | None):
+        with errors_at(("body", "records")):
+            merged = merge_records(current.json()["records"] if current else [], records)
+        return json.dumps({"records": merged}), {"edges": len(merged)}
+
+    doc = repository.store.update(OBSERVATIONS, network_id, merge)
+    return {
+        "network_id": network_id,
+        "traversals": int(sum(r["count"] for r in records)),
+        "edges_updated": len({(r["source"], r["target"]) for r in records}),
+        "energy_wh": float(sum(r["mean_energy_wh"] * r["count"] for r in records)),
         "version": doc.version,
     }
 

@@ -145,6 +145,27 @@ def test_fleet_observe_writes_records_the_planner_loads(cluster, tmp_path, capsy
     assert doc["records"] == json.loads((tmp_path / "serial.json").read_text())["records"]
     store = load_observations(tmp_path / "obs.json")
     assert len(store) == 6 and sum(r["count"] for r in doc["records"]) == 9
+    # the file is the body of POST /v1/networks/{id}/observations; twice is the merge of both
+    from fastapi.testclient import TestClient
+
+    from api.app import create_app
+
+    with TestClient(create_app(None)) as http:
+        assert http.put("/v1/networks/sq", json=spec).status_code in (200, 201)
+        for version in (1, 2):
+            r = http.post("/v1/networks/sq/observations", json=doc)
+            assert r.status_code == 200, r.text
+            assert r.json()["traversals"] == 9 and r.json()["version"] == version
+        stored = http.get("/v1/networks/sq/observations").json()["records"]
+        bad = {"records": [dict(doc["records"][0], payload_bin_kg=100.0)]}
+        r = http.post("/v1/networks/sq/observations", json=bad)
+        assert r.status_code == 422 and "payload_bin_kg" in r.text
+        r = http.post("/v1/networks/sq/observations", json={**doc, "traces": []})
+        assert r.status_code == 422
+    for a, b in zip(stored, doc["records"], strict=True):
+        assert a["count"] == 2 * b["count"]
+        np.testing.assert_allclose(a["mean_energy_wh"], b["mean_energy_wh"], rtol=1e-12)
+        np.testing.assert_allclose(a["m2_wh2"], 2 * b["m2_wh2"], rtol=1e-9, atol=1e-9)
 
 
 def test_route_batch_answers_each_line_in_order(cluster, tmp_path, capsys):
