@@ -25,6 +25,7 @@ __all__ = [
     "Leg",
     "Answer",
     "MAX_VIA",
+    "MAX_DWELL_S",
 ]
 
 

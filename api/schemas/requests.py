@@ -22,7 +22,7 @@ from pydantic import (
 )
 
 from energy_model.vehicle import Battery, Vehicle
-from planner.models import NetworkSpec
+from planner.models import MAX_DWELL_S, MAX_ID_LENGTH, MAX_VIA, NetworkSpec
 
 __all__ = [
     "ID_PATTERN",
@@ -81,11 +81,19 @@ class RouteRequest(_Request):
     payload_kg: float = Field(
         0.0, ge=0, le=1e7, allow_inf_nan=False, description="Payload [kg], at most 1e7"
     )
+    via: list[Annotated[str, Field(min_length=1, max_length=MAX_ID_LENGTH)]] = Field(
+        default_factory=list, max_length=MAX_VIA, description="Stops visited in order (a job)"
+    )
+    dwell_s: list[Annotated[float, Field(ge=0, le=MAX_DWELL_S, allow_inf_nan=False)]] | None = (
+        Field(None, max_length=MAX_VIA, description="Standing time at each via stop [s]")
+    )
 
     @model_validator(mode="after")
     def _one_network_one_vehicle(self):
         _exactly_one(self, "network", "network_id")
         _exactly_one(self, "vehicle", "vehicle_id")
+        if self.dwell_s is not None and len(self.dwell_s) != len(self.via):
+            raise ValueError(f"dwell_s: one value per via stop ({len(self.via)})")
         return self
 
 

@@ -135,6 +135,8 @@ def plan_route(repository: Repository, req: RouteRequest) -> RouteAnswer:
             destination=req.destination,
             objective=req.objective,
             payload_kg=req.payload_kg,
+            via=req.via,
+            dwell_s=req.dwell_s,
         )
         with numeric_failures(("body",)):
             answer = planner.plan(query, network, observations=observations)

@@ -333,3 +333,28 @@ def test_haul_cycle_with_curved_chargers_equals_brute_force(seed):
     assert rec["min_soc"] >= bat.soc_min - 1e-9
     assert ans.total_time_s <= best * (1 + 1e-9) + 1e-6
     assert ans.total_time_s >= best * (1 - 1e-4)
+
+
+def test_job_over_http():
+    """POST /v1/routes with via and dwell_s answers the legs of planner.plan; a dwell_s of the
+    wrong length is a 422 naming it."""
+    from fastapi.testclient import TestClient
+
+    from api.app import create_app
+
+    q = line_job()
+    direct = planner.plan(q).model_dump()
+    with TestClient(create_app(None)) as client:
+        r = client.post("/v1/routes", json=q)
+        assert r.status_code == 200, r.text
+        body = r.json()
+        assert body["path"] == direct["path"]
+        assert [leg["destination"] for leg in body["legs"]] == ["d", "c", "a"]
+        assert_allclose(body["total_time_s"], direct["total_time_s"], rtol=1e-12)
+        assert_allclose(body["dwell_time_s"], 90.0, rtol=1e-12)
+        bad = client.post("/v1/routes", json={**q, "dwell_s": [1.0]})
+        assert bad.status_code == 422
+        assert "dwell_s" in bad.text
+        unknown = client.post("/v1/routes", json={**q, "via": ["d", "zz"]})
+        assert unknown.status_code == 422
+        assert "via[1]" in unknown.text
