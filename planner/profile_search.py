@@ -392,13 +392,19 @@ class ProfileSearch:
         def add(f, parent, edge, v, depth):
             nonlocal best_t, best_lab
             lid = len(self.F)
-            if self.ch[v] is not None:
-                f = self.charge(f, v, lid)
+            # charging keeps lo and T(lo), hence the key: prune before merging
             lo = f[0]
             t_lo = self._eval(f, lo)
             key = t_lo + self.ttg[v] + max(0.0, self.need[v] - lo) * self.kfast
             if key >= best_t - 1e-9 * (1.0 + best_t) or self.ttg[v] == _INF:
                 return
+            if self.ch[v] is not None:
+                # a label that dominates f before the merge dominates its merge too (the
+                # labels kept here are merged already, and merging preserves dominance)
+                for j in at_node[v]:
+                    if alive[j] and self.dominates(self.F[j], f):
+                        return
+                f = self.charge(f, v, lid)
             for j in at_node[v]:
                 if alive[j] and self.dominates(self.F[j], f):
                     return
