@@ -145,6 +145,8 @@ class Query(_Strict):
 
     @model_validator(mode="after")
     def _via_ok(self):
+        if not self.via and self.dwell_s is None:
+            return self
         for i, v in enumerate(self.via):
             if not 1 <= len(v) <= MAX_ID_LENGTH:
                 raise ValueError(f"via[{i}]: a node id of 1 to {MAX_ID_LENGTH} characters")

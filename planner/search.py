@@ -315,7 +315,7 @@ def simulate_walk(net: Network, energy_wh, time_s, chargers, battery: Battery, e
         "charged_wh": charged,
         "energy_wh": battery.soc_initial * C - s + charged,
         "s_end": s,
-        "edges": [int(k) for k in edges],
+        "edges": edges,
     }
 
 
