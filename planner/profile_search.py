@@ -34,7 +34,13 @@ charged yet is a single point). Then
   ``T(lo) + time_to_go(v) + max(0, soc_min + energy_to_go(v) - lo) * 3600 / P_max`` (every
   piece of ``T`` rises at least at the fastest charging rate, so the least of
   ``T(y) + charge(y)`` is at ``lo``); the search ends when no open key is below the best
-  arrival ``T(lo)`` at the destination.
+  arrival ``T(lo)`` at the destination. A merge keeps ``lo`` and ``T(lo)``, hence the key,
+  and a merged label that dominates an unmerged one dominates its merge (merging twice at one
+  charger changes nothing), so both tests run before a charger's merge.
+
+Should the search create more than :data:`MAX_PROFILE_LABELS` labels, ``overflow`` is set and
+:func:`planner.search.plan` answers with its label search instead, without claiming
+exactness.
 
 No SoC grid, no gap bound: the least time over all walks, with any mix of constant and curved
 chargers. The chosen walk is read back (the SoC at the destination is ``lo``; each charging

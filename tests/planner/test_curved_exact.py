@@ -368,3 +368,19 @@ def test_never_below_the_optimum_and_never_below_the_reserve(seed):
     assert rec["min_soc"] >= bat.soc_min - 1e-9
     assert rec["total_time_s"] >= ref * (1 - 1e-4)
     assert rec["total_time_s"] <= ref * (1 + 1e-9) + 1e-6
+
+
+def test_label_limit_falls_back_without_claiming_exactness(monkeypatch):
+    """Should the function propagation meet its label limit, the grid method answers, feasible
+    and never faster than the exact answer, and its reason does not say exact."""
+    import planner.profile_search as ps
+
+    q, net, ref, bat = small_case(np.random.default_rng(0), n_nodes=5)
+    exact = planner.plan(q)
+    monkeypatch.setattr(ps, "MAX_PROFILE_LABELS", 1)
+    approx = planner.plan(q)
+    assert exact.feasible and approx.feasible
+    assert "exact" not in approx.reason and "grid" in approx.reason
+    rec = recompute_answer(approx.model_dump(), net, bat, q["origin"], q["destination"])
+    assert rec["min_soc"] >= bat.soc_min - 1e-9
+    assert approx.total_time_s >= exact.total_time_s * (1 - 1e-9)
