@@ -29,7 +29,8 @@ errors. Paths are relative to the scenario file.
     ``spacing_m`` (the standard benchmark grid, :func:`planner.grid.grid_network`).
 ``[[queries]]``
     ``name`` (default ``q1``, ``q2``...), ``origin``, ``destination``, ``objective``
-    (``"time"`` or ``"energy"``), ``payload_kg``.
+    (``"time"`` or ``"energy"``), ``payload_kg``; optionally ``via`` (node ids visited in
+    order, a job such as load -> dump -> return) and ``dwell_s`` (standing time per via stop).
 ``[grid_queries]``
     With the grid generator only: ``count`` pairs from :func:`planner.grid.grid_queries`,
     with ``objective`` and ``payload_kg`` for all of them (named ``grid1``, ``grid2``...).
