@@ -73,4 +73,11 @@ WriteAccess = Depends(require_api_key)
 def doc_id_path(name: str):
     """A stored-id path parameter named ``name`` in the path (``network_id``), with the
     pattern :data:`api.schemas.requests.ID_PATTERN`."""
-    return Path(..., alias=name, pattern=ID_PATTERN, description="Stored document id")
+    example = {"network_id": "farm", "vehicle_id": "tractor"}.get(name, "farm")
+    return Path(
+        ...,
+        alias=name,
+        pattern=ID_PATTERN,
+        description="Stored document id",
+        examples=[example],
+    )

@@ -26,6 +26,8 @@ from planner.models import MAX_DWELL_S, MAX_ID_LENGTH, MAX_VIA, NetworkSpec
 
 __all__ = [
     "ID_PATTERN",
+    "EXAMPLE_NETWORK",
+    "EXAMPLE_VEHICLE",
     "json_body",
     "DocId",
     "CALIBRATED_FIELDS",
@@ -52,6 +54,52 @@ class _Request(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
 
+#: The README's tractor (stored as ``tractor``), for the examples of the request models.
+EXAMPLE_VEHICLE = {
+    "Km": 2.78e-5,
+    "Kv": 1.946,
+    "Kt": {"yard": 738.4, "farm_track": 1661.4, "paddock": 3322.8},
+    "mass_kg": 3200.0,
+    "drivetrain_efficiency": 0.85,
+    "regen_efficiency": 0.5,
+    "auxiliary_power_w": 800.0,
+    "cruise_speed_mps": 5.0,
+    "battery": {"capacity_wh": 22000.0, "soc_initial": 0.8, "soc_min": 0.1, "soc_max": 1.0},
+}
+
+#: A two-node network in local metres with a charger, for the examples.
+EXAMPLE_NETWORK = {
+    "nodes": [
+        {"id": "shed", "x_m": 0.0, "y_m": 0.0, "elevation_m": 0.0},
+        {"id": "paddock", "x_m": 800.0, "y_m": 0.0, "elevation_m": 4.0},
+    ],
+    "edges": [
+        {"source": "shed", "target": "paddock", "length_m": 800.0, "terrain": "farm_track"},
+        {"source": "paddock", "target": "shed", "length_m": 800.0, "terrain": "farm_track"},
+    ],
+    "chargers": [{"node": "shed", "power_w": 22000.0}],
+}
+
+
+def _example_trace(n: int = 30) -> dict:
+    """A straight run north at about 5 m/s, 1 Hz, as the JSON trace model."""
+    return {
+        "time_s": [float(k) for k in range(n)],
+        "lat_deg": [round(-23.0 + 4.5e-5 * k, 7) for k in range(n)],
+        "lon_deg": [120.0] * n,
+    }
+
+
+def _one_of(*pairs: tuple[str, str]) -> dict:
+    """JSON Schema: for each pair exactly one of the two fields (what the model enforces)."""
+    return {
+        "allOf": [
+            {"oneOf": [{"required": [a]}, {"required": [b]}], "not": {"required": [a, b]}}
+            for a, b in pairs
+        ]
+    }
+
+
 def json_body(model: type[BaseModel]) -> dict:
     """``openapi_extra`` of an operation that reads ``model`` as its JSON body itself (parsed
     once, in the worker pool): the request body refers to the model's component."""
@@ -68,15 +116,47 @@ def _exactly_one(model, a: str, b: str) -> None:
 # routes
 # --------------------------------------------------------------------------------------------
 class RouteRequest(_Request):
-    """The planner's query, with the network and the vehicle inline or by stored id."""
+    """The planner's query, with the network and the vehicle inline or by stored id:
+    exactly one of ``network`` / ``network_id`` and one of ``vehicle`` / ``vehicle_id``."""
+
+    model_config = ConfigDict(
+        extra="forbid",
+        json_schema_extra={
+            **_one_of(("network", "network_id"), ("vehicle", "vehicle_id")),
+            "examples": [
+                {
+                    "network": EXAMPLE_NETWORK,
+                    "vehicle": EXAMPLE_VEHICLE,
+                    "origin": "shed",
+                    "destination": "paddock",
+                    "objective": "time",
+                    "payload_kg": 500.0,
+                },
+                {
+                    "network_id": "farm",
+                    "vehicle_id": "tractor",
+                    "battery": {
+                        "capacity_wh": 22000.0,
+                        "soc_initial": 0.15,
+                        "soc_min": 0.1,
+                        "soc_max": 1.0,
+                    },
+                    "origin": "home_paddock",
+                    "destination": "far_paddock",
+                    "objective": "time",
+                    "payload_kg": 500.0,
+                },
+            ],
+        },
+    )
 
     network: NetworkSpec | None = Field(None, description="Inline network (or give network_id)")
     network_id: DocId | None = Field(None, description="Id of a stored network")
     vehicle: Vehicle | None = Field(None, description="Inline vehicle (or give vehicle_id)")
     vehicle_id: DocId | None = Field(None, description="Id of a stored vehicle")
     battery: Battery | None = Field(None, description="Battery; the vehicle's own if absent")
-    origin: str = Field(min_length=1, description="Origin node id")
-    destination: str = Field(min_length=1, description="Destination node id")
+    origin: str = Field(min_length=1, max_length=200, description="Origin node id")
+    destination: str = Field(min_length=1, max_length=200, description="Destination node id")
     objective: Literal["time", "energy"] = "time"
     payload_kg: float = Field(
         0.0, ge=0, le=1e7, allow_inf_nan=False, description="Payload [kg], at most 1e7"
@@ -164,7 +244,23 @@ AutoQ = Literal["noise", "speed"]
 
 
 class EstimateRequest(_Request):
-    """A trace and a vehicle: estimate power and trip energy from positions alone."""
+    """A trace and a vehicle: estimate power and trip energy from positions alone; exactly
+    one of ``vehicle`` / ``vehicle_id``."""
+
+    model_config = ConfigDict(
+        extra="forbid",
+        json_schema_extra={
+            **_one_of(("vehicle", "vehicle_id")),
+            "examples": [
+                {
+                    "trace": _example_trace(),
+                    "vehicle": EXAMPLE_VEHICLE,
+                    "terrain": "farm_track",
+                    "include_series": False,
+                }
+            ],
+        },
+    )
 
     trace: TraceIn
     vehicle: Vehicle | None = Field(None, description="Inline vehicle (or give vehicle_id)")
@@ -172,6 +268,7 @@ class EstimateRequest(_Request):
     terrain: str | None = Field(
         None,
         min_length=1,
+        max_length=100,
         description="Which vehicle.Kt entry applies; needed when the vehicle has several",
     )
     method: Method = Field("proposed", description="Velocity estimator")
@@ -231,7 +328,18 @@ class ObservationRecordIn(_Request):
 
 class ObservationRequest(_Request):
     """GNSS traces of traversals of a stored network, to update per-edge consumption; or
-    per-edge statistics already computed from traversals (``records``)."""
+    per-edge statistics already computed from traversals (``records``): exactly one of
+    ``traces`` / ``records``, and with traces exactly one of ``vehicle`` / ``vehicle_id``."""
+
+    model_config = ConfigDict(
+        extra="forbid",
+        json_schema_extra={
+            **_one_of(("traces", "records")),
+            "examples": [
+                {"traces": [_example_trace()], "vehicle_id": "tractor", "payload_kg": 0.0}
+            ],
+        },
+    )
 
     traces: list[TraceIn] | None = Field(None, min_length=1, max_length=1000)
     records: list[ObservationRecordIn] | None = Field(
@@ -294,6 +402,25 @@ class CalibrationRequest(_Request):
     variables); ``vehicle.mass_kg`` is then required (mass is not identifiable apart from the
     drivetrain efficiency) and ``terrain`` labels the one ``Kt``.
     """
+
+    model_config = ConfigDict(
+        extra="forbid",
+        json_schema_extra={
+            **_one_of(("trials", "series")),
+            "examples": [
+                {
+                    "trials": [
+                        {"mean_speed_mps": v, "mean_power_w": p, "terrain": t}
+                        for t, kt in (("yard", 738.4), ("farm_track", 1661.4))
+                        for v in (1.0, 2.0, 3.0, 4.0)
+                        for p in [
+                            round(2.78e-5 * (1.946 * v * v + kt) ** 2 + (1.946 * v * v + kt) * v, 3)
+                        ]  # fmt: skip
+                    ]
+                }
+            ],
+        },
+    )
 
     trials: list[CalibrationTrial] | None = Field(None, min_length=3, max_length=10000)
     series: list[TraceIn] | None = Field(None, min_length=1, max_length=50)

@@ -32,15 +32,23 @@ CHECKS = [
 
 
 def _seed():
-    """Stored documents for the generated ids to hit now and then."""
+    """Stored documents for the generated ids to hit now and then; ``farm`` and ``tractor``
+    are the ids of the path examples, stored again when a generated DELETE removed them."""
     from fastapi.testclient import TestClient
 
-    with TestClient(app) as c:
-        assert c.put("/v1/vehicles/v", json=vehicle()).status_code == 201
-        assert c.put("/v1/networks/n", json=small_network()).status_code == 201
+    c = TestClient(app)
+    for vid in ("v", "tractor"):
+        if c.get(f"/v1/vehicles/{vid}").status_code != 200:
+            assert c.put(f"/v1/vehicles/{vid}", json=vehicle()).status_code == 201
+    for nid in ("n", "farm"):
+        if c.get(f"/v1/networks/{nid}").status_code != 200:
+            assert c.put(f"/v1/networks/{nid}", json=small_network()).status_code == 201
 
 
 _seed()
+
+#: Status codes answered per operation (``"POST /v1/routes"``), over the generated cases.
+STATUSES: dict[str, list[int]] = {}
 
 
 @schema.parametrize()
@@ -51,4 +59,14 @@ _seed()
     derandomize=True,
 )
 def test_api_conforms_to_its_schema(case):
-    case.call_and_validate(checks=CHECKS)
+    _seed()
+    response = case.call_and_validate(checks=CHECKS)
+    STATUSES.setdefault(case.operation.label, []).append(response.status_code)
+
+
+def test_every_operation_reached_a_success():
+    """The examples on the request models lead the fuzzer to a 2xx on every operation."""
+    assert STATUSES, "the schema test did not run first"
+    missing = {op: sorted(set(codes)) for op, codes in STATUSES.items()
+               if not any(200 <= c < 300 for c in codes)}  # fmt: skip
+    assert not missing, missing
