@@ -78,12 +78,12 @@ export function lineChart(el, spec) {
   const xt = ticks(x0, x1, Math.max(2, Math.floor(W / 80)));
   const yt = ticks(y0, y1, 4);
   for (const v of xt.values) {
-    if (v < x0 - 1e-12 || v > x1 + 1e-12) continue;
+    if (v < x0 - 1e-12 || v > x1 + 1e-12 || !Number.isFinite(sx(v))) continue;
     parts.push(`<line x1="${sx(v)}" x2="${sx(v)}" y1="${pad.t}" y2="${pad.t + H}" stroke="#2c3441"/>`);
     parts.push(`<text x="${sx(v)}" y="${pad.t + H + 14}" fill="#9aa4b2" font-size="11" text-anchor="middle">${fmt(v, xt.step)}</text>`);
   }
   for (const v of yt.values) {
-    if (v < y0 - 1e-12 || v > y1 + 1e-12) continue;
+    if (v < y0 - 1e-12 || v > y1 + 1e-12 || !Number.isFinite(sy(v))) continue;
     parts.push(`<line x1="${pad.l}" x2="${pad.l + W}" y1="${sy(v)}" y2="${sy(v)}" stroke="#2c3441"/>`);
     parts.push(`<text x="${pad.l - 6}" y="${sy(v) + 4}" fill="#9aa4b2" font-size="11" text-anchor="end">${fmt(v, yt.step)}</text>`);
   }
@@ -92,6 +92,7 @@ export function lineChart(el, spec) {
   parts.push(`<text transform="translate(12 ${pad.t + H / 2}) rotate(-90)" fill="#9aa4b2" font-size="11" text-anchor="middle">${esc(spec.yLabel || "")}</text>`);
   for (const h of spec.hlines || []) {
     const y = sy(h.y);
+    if (!Number.isFinite(y)) continue;
     parts.push(`<line class="hline" x1="${pad.l}" x2="${pad.l + W}" y1="${y}" y2="${y}" stroke="${h.color}" stroke-width="1.5" stroke-dasharray="${h.dash || "6 4"}"/>`);
     parts.push(`<text x="${pad.l + W - 4}" y="${y - 4}" fill="${h.color}" font-size="11" text-anchor="end">${esc(h.label)}</text>`);
   }
@@ -111,6 +112,7 @@ export function lineChart(el, spec) {
   });
   for (const m of spec.markers || []) {
     const x = sx(m.x);
+    if (!Number.isFinite(x)) continue;
     parts.push(`<line class="marker" x1="${x}" x2="${x}" y1="${pad.t}" y2="${pad.t + H}" stroke="${m.color}" stroke-dasharray="2 3"/>`);
     parts.push(`<text x="${x + 4}" y="${pad.t + 11}" fill="${m.color}" font-size="11">${esc(m.label)}</text>`);
   }

@@ -85,8 +85,9 @@ export class MapView {
     const minY = Math.min(...p.map((q) => q.y));
     const maxY = Math.max(...p.map((q) => q.y));
     const { w, h } = this.size();
+    if (!this.network.nodes.length) return;
     const span = Math.max(maxX - minX, maxY - minY, 1);
-    const scale = Math.min((w - 120) / Math.max(maxX - minX, span * 0.05), (h - 110) / Math.max(maxY - minY, span * 0.05));
+    const scale = Math.min(Math.max(w - 120, w / 2) / Math.max(maxX - minX, span * 0.05), Math.max(h - 110, h / 2) / Math.max(maxY - minY, span * 0.05));
     this.autoFit = true;
     this.view = { cx: (minX + maxX) / 2, cy: (minY + maxY) / 2, scale };
     this.render();
@@ -190,6 +191,7 @@ export class MapView {
 
   render() {
     if (!this.network || !this.view) return;
+    if (!(Number.isFinite(this.view.scale) && this.view.scale > 0)) return;
     const { w, h } = this.size();
     const P = (id) => this.toScreen(this.pos.get(id));
     const parts = [];

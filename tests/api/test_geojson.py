@@ -244,3 +244,126 @@ def test_stops_that_do_not_match_the_path_are_an_error():
     with pytest.raises(ValueError, match="no edge"):
         feature_collection(net, energy, edge_time_s(net, vehicle), battery, wrong)
     assert np.isfinite(energy).all()
+
+
+# --------------------------------------------------------------------------------------------
+# over HTTP: POST /v1/routes with Accept: application/geo+json or ?format=geojson
+# --------------------------------------------------------------------------------------------
+@pytest.fixture
+def client():
+    from fastapi.testclient import TestClient
+
+    from api.app import create_app
+
+    with TestClient(create_app(None)) as c:
+        assert c.put("/v1/networks/farm", json=farm_network()).status_code == 201
+        assert c.put("/v1/vehicles/tractor", json=TRACTOR).status_code == 201
+        yield c
+
+
+def _route_query(**changes) -> dict:
+    query = {
+        "network_id": "farm",
+        "vehicle_id": "tractor",
+        "battery": {**TRACTOR["battery"], "soc_initial": 0.15},
+        "origin": "home_paddock",
+        "destination": "far_paddock",
+        "payload_kg": 500.0,
+    }
+    query.update(changes)
+    return query
+
+
+def test_http_geojson_by_accept_and_by_format(client):
+    query = _route_query()
+    plain = client.post("/v1/routes", json=query)
+    assert plain.headers["content-type"].startswith("application/json")
+    answer = plain.json()
+    by_accept = client.post("/v1/routes", json=query, headers={"Accept": "application/geo+json"})
+    by_format = client.post("/v1/routes?format=geojson", json=query)
+    for r in (by_accept, by_format):
+        assert r.status_code == 200, r.text
+        assert r.headers["content-type"].startswith("application/geo+json")
+    fc = by_accept.json()
+    assert by_format.json() == fc
+    assert fc["type"] == "FeatureCollection" and fc["properties"]["answer"] == answer
+    (route,) = _kinds(fc, "route")
+    assert route["properties"]["path"] == answer["path"]
+    assert_allclose(sum(route["properties"]["edge_energy_wh"]), answer["energy_wh"], rtol=1e-12)
+    assert_allclose(route["properties"]["edge_soc_end"][-1], answer["soc_final"], atol=1e-12)
+    stops = [f["properties"] for f in _kinds(fc, "charging_stop")]
+    assert [s["node"] for s in stops] == [s["node"] for s in answer["charging_stops"]] == ["shed"]
+    assert stops[0]["power_w"] == 22000.0
+    # the same query inline gives the same collection
+    inline = {k: v for k, v in query.items() if k not in ("network_id", "vehicle_id")}
+    inline.update(network=farm_network(), vehicle=TRACTOR)
+    assert client.post("/v1/routes?format=geojson", json=inline).json() == fc
+    # ?format=json wins over the Accept header
+    r = client.post(
+        "/v1/routes?format=json", json=query, headers={"Accept": "application/geo+json"}
+    )
+    assert r.headers["content-type"].startswith("application/json") and r.json() == answer
+
+
+def test_http_geojson_of_an_infeasible_job_and_errors(client):
+    battery = {**TRACTOR["battery"], "soc_initial": 0.11, "capacity_wh": 5000.0}
+    r = client.post("/v1/routes?format=geojson", json=_route_query(battery=battery))
+    assert r.status_code == 200
+    fc = r.json()
+    assert fc["properties"]["answer"]["feasible"] is False
+    assert fc["properties"]["answer"]["extra_start_energy_wh"] > 0
+    assert [f["properties"]["node"] for f in fc["features"]] == ["home_paddock", "far_paddock"]
+    # errors stay JSON errors naming the field
+    r = client.post("/v1/routes?format=geojson", json=_route_query(origin="nowhere"))
+    assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "origin"]
+    r = client.post("/v1/routes?format=kml", json=_route_query())
+    assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["query", "format"]
+
+
+def test_http_geojson_uses_the_recorded_observations(client):
+    from tests.api.test_app import line_drive, line_network, one_terrain
+
+    assert client.put("/v1/networks/line", json=line_network()).status_code == 201
+    assert client.put("/v1/vehicles/ute", json=one_terrain()).status_code == 201
+    query = {"network_id": "line", "vehicle_id": "ute", "origin": "A", "destination": "C"}
+    before = client.post("/v1/routes?format=geojson", json=query).json()
+    drives = [line_drive(seed) for seed in range(3)]
+    r = client.post("/v1/networks/line/observations", json={"traces": drives, "vehicle_id": "ute"})
+    assert r.status_code == 200, r.text
+    after = client.post("/v1/routes?format=geojson", json=query).json()
+    answer = after["properties"]["answer"]
+    (route,) = _kinds(after, "route")
+    (route_before,) = _kinds(before, "route")
+    # the per-edge energies are the observed ones: they add up to the new answer's energy
+    assert route["properties"]["edge_energy_wh"] != route_before["properties"]["edge_energy_wh"]
+    assert_allclose(sum(route["properties"]["edge_energy_wh"]), answer["energy_wh"], rtol=1e-9)
+    assert after["properties"]["coordinates"] == "wgs84"
+
+
+@pytest.mark.parametrize("dwell_s", [0.0, 600.0, 1800.0])
+def test_http_geojson_of_a_job_with_a_via_stop(client, dwell_s):
+    """Via stops, where the service takes them: the standing time draws the auxiliary load
+    (800 W x dwell), the SoC chain continues from what is left, the legs add up."""
+    query = _route_query(via=["hill_paddock"], dwell_s=[dwell_s])
+    r = client.post("/v1/routes?format=geojson", json=query)
+    assert r.status_code == 200, r.text
+    fc = r.json()
+    answer = fc["properties"]["answer"]
+    assert answer["feasible"] and "hill_paddock" in answer["path"]
+    (via,) = [f["properties"] for f in _kinds(fc, "via")]
+    assert via["node"] == "hill_paddock" and via["dwell_s"] == dwell_s
+    C = TRACTOR["battery"]["capacity_wh"]
+    aux_wh = TRACTOR["auxiliary_power_w"] * dwell_s / 3600.0
+    assert_allclose(via["dwell_energy_wh"], aux_wh, rtol=1e-9, atol=1e-9)
+    assert_allclose(via["soc_arrival"] - via["soc_departure"], aux_wh / C, atol=1e-12)
+    assert_allclose(via["soc_arrival"], answer["legs"][0]["soc_arrival"], atol=1e-12)
+    edges = sorted((f["properties"] for f in _kinds(fc, "edge")), key=lambda p: p["seq"])
+    assert [p["source"] for p in edges] + [edges[-1]["target"]] == answer["path"]
+    (after,) = [p for p in edges if p["distance_start_m"] == via["distance_m"]]
+    assert after["leg"] == 1
+    assert_allclose(after["soc_start"], via["soc_departure"], atol=1e-12)
+    assert_allclose(edges[-1]["soc_end"], answer["soc_final"], atol=1e-12)
+    # energy: the edges' plus the standing time's is the answer's (no charge limit reached)
+    assert_allclose(
+        sum(p["energy_wh"] for p in edges) + via["dwell_energy_wh"], answer["energy_wh"], rtol=1e-9
+    )
