@@ -1,0 +1,90 @@
+"""The README's "Dispatch over HTTP" shell examples, run as written against a real
+``evplan serve`` on loopback (only the port is changed), with the files shipped in the
+repository; every curl must succeed (``--fail-with-body``) and answer JSON."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import httpx
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+README = ROOT / "README.md"
+
+
+def _dispatch_blocks() -> list[str]:
+    text = README.read_text()
+    start = text.index("### Dispatch over HTTP")
+    end = text.index("\n### ", start + 10)
+    return re.findall(r"```bash\n(.*?)```", text[start:end], flags=re.S)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture
+def server(tmp_path):
+    port = _free_port()
+    cmd = [sys.executable, "-m", "api.cli", "serve", "--host", "127.0.0.1", "--port", str(port)]
+    cmd += ["--db", str(tmp_path / "evplan.sqlite3"), "--api-key", "KEY", "--log-level", "warning"]
+    proc = subprocess.Popen(cmd, cwd=ROOT, stderr=subprocess.DEVNULL)
+    url = f"http://127.0.0.1:{port}"
+    deadline = time.monotonic() + 60
+    try:
+        while True:
+            try:
+                if httpx.get(url + "/healthz", timeout=1).status_code == 200:
+                    break
+            except httpx.HTTPError:
+                pass
+            if time.monotonic() > deadline:
+                raise RuntimeError("evplan serve did not start")
+            time.sleep(0.05)
+        yield port
+    finally:
+        proc.terminate()
+        proc.wait(20)
+
+
+def test_the_readme_shows_the_serve_command_and_shipped_files():
+    blocks = _dispatch_blocks()
+    assert blocks and blocks[0].lstrip().startswith("evplan serve")
+    for name in re.findall(r"@([\w./-]+\.(?:csv|json))", "".join(blocks)):
+        if name != "trace.json":  # written by the example itself
+            assert (ROOT / name).is_file(), name
+
+
+@pytest.mark.skipif(shutil.which("curl") is None, reason="curl is not installed")
+def test_the_readme_dispatch_examples_run_as_written(server, tmp_path):
+    script = "\n".join(_dispatch_blocks())
+    lines = [ln for ln in script.splitlines() if not ln.lstrip().startswith("evplan serve")]
+    script = "\n".join(lines).replace("localhost:8000", f"127.0.0.1:{server}")
+    # every curl must succeed, and its answer goes on its own line to be checked
+    head = 'set -euo pipefail\ncurl() { command curl --fail-with-body "$@"; echo; }\n'
+    script = head + script
+    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}:{os.environ['PATH']}"}
+    run = subprocess.run(
+        ["bash", "-c", script], cwd=ROOT, env=env, capture_output=True, text=True, timeout=300
+    )
+    assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
+    answers = [json.loads(line) for line in run.stdout.splitlines() if line.strip()]
+    assert len(answers) >= 10
+    route = next(a for a in answers if "feasible" in a)
+    assert route["feasible"] is True and route["charging_stops"]  # detours to the shed charger
+    estimates = [a for a in answers if "average_power_w" in a]
+    assert len(estimates) == 2 and all(a["energy_wh"] > 0 for a in estimates)
+    calibration = next(a for a in answers if a.get("method") == "means")
+    assert set(calibration["Kt"]) == {"yard", "farm_track", "paddock"}
+    assert any(a.get("status") == "ok" and a.get("version") for a in answers)
