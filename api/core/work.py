@@ -73,9 +73,7 @@ class WorkPool:
                 )
             self._pending += 1
             if self._executor is None:
-                self._executor = ThreadPoolExecutor(
-                    self.workers, thread_name_prefix="evplan-work"
-                )
+                self._executor = ThreadPoolExecutor(self.workers, thread_name_prefix="evplan-work")
             executor = self._executor
         try:
             future = executor.submit(fn, *args, **kwargs)
