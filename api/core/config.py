@@ -94,7 +94,7 @@ class Settings(BaseSettings):
     max_body_bytes: int = Field(64 * 1024 * 1024, gt=0, description="Largest body [bytes]")
     max_trace_points: int = Field(200_000, ge=2, description="Largest trace [samples]")
     max_upload_bytes: int = Field(
-        256 * 1024 * 1024, gt=0, description="Largest trace file after decompression [bytes]"
+        64 * 1024 * 1024, gt=0, description="Largest trace file after decompression [bytes]"
     )
     work_workers: int = Field(2, ge=1, le=256, description="Computations at once [threads]")
     work_queue: int = Field(16, ge=0, le=100_000, description="Computations waiting [requests]")

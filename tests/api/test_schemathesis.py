@@ -70,3 +70,6 @@ def test_every_operation_reached_a_success():
     missing = {op: sorted(set(codes)) for op, codes in STATUSES.items()
                if not any(200 <= c < 300 for c in codes)}  # fmt: skip
     assert not missing, missing
+    codes = [c for cs in STATUSES.values() for c in cs]
+    print(f"schema test: {len(codes)} requests on {len(STATUSES)} operations, "
+          f"{sum(c >= 500 for c in codes)} 5xx")  # fmt: skip
