@@ -162,6 +162,13 @@ def run(args) -> int:
         parent = Path(settings.db_path).resolve().parent
         if not parent.is_dir():
             raise FileNotFoundError(f"--db: directory does not exist: {parent}")
+    if is_postgres_url(settings.db_path):
+        from api.core.store import StoreError, open_store
+
+        try:  # the server answers, and the schema is migrated once before the workers start
+            open_store(settings.db_path).close()
+        except StoreError as exc:
+            raise ValueError(f"--db: {exc}") from None
     # Workers (separate processes) build the app from the environment: pass the settings there.
     os.environ.update(settings.to_environment())
     uvicorn.run(

@@ -283,3 +283,22 @@ def test_postgres_restart_gives_503_then_recovers(own_server):
         assert json.dumps(c.post("/v1/routes", json=route_query()).json()) == json.dumps(before)
     finally:
         inst.stop()
+
+
+def test_serve_names_an_unreachable_server_and_exits_2():
+    port = free_port()  # nothing listens there
+    env = {k: v for k, v in os.environ.items() if not k.startswith("EVPLAN_")}
+    url = f"postgresql://evplan:s3cret@127.0.0.1:{port}/evplan"
+    done = subprocess.run(
+        [sys.executable, "-m", "api.cli", "serve", "--port", str(free_port()), "--db", url],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert done.returncode == 2
+    assert f"--db: cannot connect to PostgreSQL at postgresql://evplan:***@127.0.0.1:{port}" in (
+        done.stderr
+    )
+    assert "s3cret" not in done.stderr + done.stdout and "Traceback" not in done.stderr
