@@ -1,0 +1,89 @@
+"""Two ``evplan serve`` processes on one SQLite file (what ``--workers 2`` runs, with each
+process reachable on its own port here): a write through one is read through the other, and
+the other's caches (parsed vehicles, loaded networks) follow the stored version."""
+
+from __future__ import annotations
+
+import os
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import httpx
+import pytest
+
+from tests.api.test_app import small_network, vehicle
+
+ROOT = Path(__file__).resolve().parents[2]
+ROUTE = {"network_id": "n", "vehicle_id": "v", "origin": "A", "destination": "F"}
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _serve(db: Path) -> tuple[subprocess.Popen, str]:
+    port = _free_port()
+    cmd = [sys.executable, "-m", "api.cli", "serve", "--host", "127.0.0.1", "--port", str(port)]
+    cmd += ["--db", str(db), "--log-level", "warning", "--no-access-log"]
+    env = {**os.environ, "EVPLAN_WARM_UP": "false"}
+    proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stderr=subprocess.DEVNULL)
+    url = f"http://127.0.0.1:{port}"
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        try:
+            if httpx.get(url + "/healthz", timeout=1).status_code == 200:
+                return proc, url
+        except httpx.HTTPError:
+            time.sleep(0.05)
+    proc.kill()
+    raise RuntimeError("evplan serve did not start")
+
+
+@pytest.fixture
+def pair(tmp_path):
+    db = tmp_path / "shared.sqlite3"
+    a, url_a = _serve(db)
+    b, url_b = _serve(db)
+    try:
+        with (
+            httpx.Client(base_url=url_a, timeout=30) as ca,
+            httpx.Client(base_url=url_b, timeout=30) as cb,
+        ):
+            yield ca, cb
+    finally:
+        for p in (a, b):
+            p.terminate()
+            p.wait(20)
+
+
+def test_a_write_through_one_is_read_and_planned_through_the_other(pair):
+    a, b = pair
+    assert a.put("/v1/networks/n", json=small_network()).status_code == 201
+    assert a.put("/v1/vehicles/v", json=vehicle()).status_code == 201
+    assert b.get("/v1/vehicles/v").json()["vehicle"]["mass_kg"] == 2000.0
+    first = b.post("/v1/routes", json=ROUTE).json()  # b parses and caches version 1
+    assert first["feasible"]
+
+    heavier = {**vehicle(), "mass_kg": 4000.0}
+    r = a.put("/v1/vehicles/v", json=heavier, headers={"If-Match": '"1"'})
+    assert r.status_code == 200 and r.headers["etag"] == '"2"'
+    got = b.get("/v1/vehicles/v")
+    assert got.headers["etag"] == '"2"' and got.json()["vehicle"]["mass_kg"] == 4000.0
+    second = b.post("/v1/routes", json=ROUTE).json()
+    assert second["energy_wh"] > first["energy_wh"]  # b's cache followed version 2
+
+    net = small_network()
+    for e in net["edges"]:
+        e["length_m"] = 2 * e["length_m"]
+    assert a.put("/v1/networks/n", json=net).status_code == 200
+    third = b.post("/v1/routes", json=ROUTE).json()
+    assert third["drive_time_s"] == pytest.approx(2 * second["drive_time_s"])
+
+    assert b.delete("/v1/vehicles/v").status_code == 200
+    assert a.get("/v1/vehicles/v").status_code == 404
+    assert a.post("/v1/routes", json=ROUTE).status_code == 404
