@@ -31,6 +31,9 @@ from contextlib import asynccontextmanager
 
 from fastapi import FastAPI
 
+from energy_model.vehicle import Vehicle
+from planner.models import NetworkSpec
+
 from .core.config import Settings, package_version
 from .core.errors import install_error_handlers
 from .core.middleware import BodyLimit, MethodsAndMediaTypes
@@ -125,6 +128,8 @@ def create_app(settings: Settings | str | os.PathLike | None = None, **fields) -
             *routes.REQUEST_MODELS,
             *calibrations.REQUEST_MODELS,
             *networks.REQUEST_MODELS,
+            NetworkSpec,
+            Vehicle,
         ),
     )
     return app

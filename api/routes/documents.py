@@ -18,7 +18,7 @@ A write needs the API key when one is configured.
 # No ``from __future__ import annotations``: FastAPI reads the body model of the factory's
 # endpoints from their annotations, which name the kind's model at run time.
 
-from fastapi import APIRouter, Header, Query
+from fastapi import APIRouter, Header, Query, Request
 from fastapi.responses import JSONResponse, Response
 from pydantic import BaseModel
 
@@ -31,6 +31,7 @@ from ..core.conditions import (
 )
 from ..core.errors import error_responses
 from ..deps import RepositoryDep, WriteAccess, doc_id_path
+from ..schemas.requests import json_body
 from ..schemas.responses import Deleted
 from ..services.documents import DocumentKind, Documents
 
@@ -100,26 +101,33 @@ def document_router(
         responses={
             200: {"headers": ETAG_HEADER},
             201: {"model": put_model, "description": "Created", "headers": ETAG_HEADER},
-            **error_responses(401, 404, 412, 413, 422),
+            **error_responses(401, 404, 412, 413, 415, 422, 503),
         },
         dependencies=[WriteAccess],
         summary=summaries["put"],
         description=descriptions["put"],
         name=f"put_{what}",
+        openapi_extra=json_body(body_model),
     )
-    def put_document(
-        body: body_model,
+    async def put_document(
+        request: Request,
         repository: RepositoryDep,
         doc_id: str = doc_id_path(kind.id_name),
         if_match: str | None = Header(None, description=IF_MATCH_DOC),
         if_none_match: str | None = Header(None, description=IF_NONE_MATCH_PUT_DOC),
     ):
-        service = documents(repository)
-        doc = service.put(doc_id, body, if_match, if_none_match)
-        created = doc.version == 1
+        raw = await request.body()
+
+        def work():  # parsed once, validated and stored in the worker pool
+            body = body_model.model_validate_json(raw)
+            service = documents(repository)
+            doc = service.put(doc_id, body, if_match, if_none_match)
+            return doc, service.fields(doc, body=kind.put_returns_body, created=doc.version == 1)
+
+        doc, fields = await request.app.state.work.run(work)
         return JSONResponse(
-            service.fields(doc, body=kind.put_returns_body, created=created),
-            status_code=201 if created else 200,
+            fields,
+            status_code=201 if doc.version == 1 else 200,
             headers={"ETag": etag(doc.version)},
         )
 

@@ -176,3 +176,35 @@ def test_the_pool_passes_exceptions_through_and_refuses_past_its_queue():
 
     asyncio.run(main())
     pool.shutdown()
+
+
+def test_a_stored_document_is_parsed_and_validated_in_the_pool(monkeypatch):
+    import api.services.documents as documents
+
+    app = create_app(None, work_workers=1, work_queue=0, work_budget_s=30.0)
+    srv, thread, url = _serve(app)
+    release, inside = threading.Event(), threading.Event()
+    original = documents.Documents.put
+
+    def slow_put(self, *args, **kwargs):
+        inside.set()
+        release.wait(30)
+        return original(self, *args, **kwargs)
+
+    monkeypatch.setattr(documents.Documents, "put", slow_put)
+    try:
+        with ThreadPoolExecutor(1) as clients, httpx.Client(base_url=url, timeout=30) as c:
+            put = clients.submit(
+                httpx.put, url + "/v1/networks/big", json=small_network(), timeout=60
+            )
+            assert inside.wait(10)
+            assert app.state.work.pending == 1  # the write runs on the pool's worker
+            assert c.get("/healthz").status_code == 200
+            assert c.post("/v1/routes", json=ROUTE).status_code == 503  # pool full
+            assert not put.done()
+            release.set()
+            assert put.result(60).status_code == 201
+    finally:
+        release.set()
+        srv.should_exit = True
+        thread.join(10)
