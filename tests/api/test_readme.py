@@ -75,8 +75,11 @@ def test_the_readme_dispatch_examples_run_as_written(server, tmp_path):
     head = 'set -euo pipefail\ncurl() { command curl --fail-with-body "$@"; echo; }\n'
     script = head + script
     env = {**os.environ, "PATH": f"{Path(sys.executable).parent}:{os.environ['PATH']}"}
+    # run where the files the examples write (trace.json) do not land in the checkout
+    for name in ("examples", "scenarios"):
+        (tmp_path / name).symlink_to(ROOT / name)
     run = subprocess.run(
-        ["bash", "-c", script], cwd=ROOT, env=env, capture_output=True, text=True, timeout=300
+        ["bash", "-c", script], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300
     )
     assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
     answers = [json.loads(line) for line in run.stdout.splitlines() if line.strip()]
