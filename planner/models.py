@@ -14,6 +14,8 @@ from energy_model.vehicle import MAX_TERRAIN_NAME, Battery, Vehicle
 
 __all__ = [
     "MAX_ID_LENGTH",
+    "MAX_NODES",
+    "MAX_EDGES",
     "NodeSpec",
     "EdgeSpec",
     "ChargerSpec",
@@ -32,6 +34,12 @@ __all__ = [
 MAX_ID_LENGTH = 200
 """Longest node id [characters]."""
 
+MAX_NODES = 1_000_000
+"""Most nodes (and chargers) of one network."""
+
+MAX_EDGES = 4_000_000
+"""Most edges of one network."""
+
 MAX_VIA = 100
 """Most via stops of one job."""
 
@@ -49,9 +57,11 @@ class NodeSpec(_Strict):
     id: str = Field(min_length=1, max_length=MAX_ID_LENGTH, description="Node id")
     lat_deg: float | None = Field(None, ge=-90, le=90, description="Latitude [deg]")
     lon_deg: float | None = Field(None, ge=-180, le=180, description="Longitude [deg]")
-    x_m: float | None = Field(None, allow_inf_nan=False, description="Local east [m]")
-    y_m: float | None = Field(None, allow_inf_nan=False, description="Local north [m]")
-    elevation_m: float = Field(0.0, allow_inf_nan=False, description="Elevation [m]")
+    x_m: float | None = Field(None, ge=-1e7, le=1e7, description="Local east [m]")
+    y_m: float | None = Field(None, ge=-1e7, le=1e7, description="Local north [m]")
+    elevation_m: float = Field(
+        0.0, ge=-1.2e4, le=1e4, description="Elevation [m] (deep pits to high passes)"
+    )
 
     @model_validator(mode="after")
     def _one_position(self):
@@ -72,13 +82,17 @@ class EdgeSpec(_Strict):
     source: str = Field(min_length=1, max_length=MAX_ID_LENGTH)
     target: str = Field(min_length=1, max_length=MAX_ID_LENGTH)
     length_m: float | None = Field(
-        None, gt=0, allow_inf_nan=False, description="Length [m]; from geometry when absent"
+        None, gt=0, le=1e6, allow_inf_nan=False, description="Length [m]; from geometry when absent"
     )
     terrain: str = Field(
         min_length=1, max_length=MAX_TERRAIN_NAME, description="Terrain label, a key of vehicle.Kt"
     )
     speed_mps: float | None = Field(
-        None, gt=0, allow_inf_nan=False, description="Speed [m/s]; vehicle cruise speed if absent"
+        None,
+        gt=0,
+        le=100,
+        allow_inf_nan=False,
+        description="Speed [m/s]; vehicle cruise speed if absent",
     )
 
 
@@ -117,9 +131,9 @@ class NetworkSpec(BaseModel):
 
     model_config = ConfigDict(extra="ignore")
 
-    nodes: list[NodeSpec] = Field(min_length=1)
-    edges: list[EdgeSpec] = Field(default_factory=list)
-    chargers: list[ChargerSpec] = Field(default_factory=list)
+    nodes: list[NodeSpec] = Field(min_length=1, max_length=MAX_NODES)
+    edges: list[EdgeSpec] = Field(default_factory=list, max_length=MAX_EDGES)
+    chargers: list[ChargerSpec] = Field(default_factory=list, max_length=MAX_NODES)
 
 
 class Query(_Strict):

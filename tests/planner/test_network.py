@@ -237,3 +237,49 @@ def test_shared_grid_loads(grid_script, tmp_path):
     assert_allclose(math.hypot(net.x_m[b] - net.x_m[a], net.y_m[b] - net.y_m[a]), geod, rtol=1e-5)
     assert_allclose(geod, 500.0, rtol=3e-3)
     assert np.all(net.length_m == 500.0)
+
+
+def _two_node_network():
+    return {
+        "nodes": [
+            {"id": "a", "x_m": 0.0, "y_m": 0.0, "elevation_m": 10.0},
+            {"id": "b", "x_m": 400.0, "y_m": 0.0, "elevation_m": 20.0},
+        ],
+        "edges": [
+            {"source": "a", "target": "b", "terrain": "road", "length_m": 400.0, "speed_mps": 5.0}
+        ],
+        "chargers": [{"node": "a", "power_w": 50000.0, "curve": [[0.0, 5e4], [1.0, 1e4]]}],
+    }
+
+
+@pytest.mark.parametrize(
+    "where, value, field",
+    [
+        (("nodes", 0, "x_m"), 1e308, "nodes[0].x_m"),
+        (("nodes", 1, "y_m"), -1e308, "nodes[1].y_m"),
+        (("nodes", 0, "elevation_m"), 1e308, "nodes[0].elevation_m"),
+        (("nodes", 0, "elevation_m"), float("nan"), "nodes[0].elevation_m"),
+        (("edges", 0, "length_m"), 1e308, "edges[0].length_m"),
+        (("edges", 0, "speed_mps"), 1e308, "edges[0].speed_mps"),
+        (("chargers", 0, "power_w"), 1e308, "chargers[0].power_w"),
+        (("chargers", 0, "curve"), [[0.0, float("inf")], [1.0, 1e4]], "chargers[0].curve"),
+        (("nodes", 0, "id"), "x" * 201, "nodes[0].id"),
+        (("edges", 0, "terrain"), "t" * 101, "edges[0].terrain"),
+    ],
+)
+def test_extreme_numbers_and_long_labels_are_refused_with_their_field(where, value, field):
+    """No NaN, infinity, 1e308 or megabyte label gets into a network: the field is named."""
+    data = _two_node_network()
+    target = data
+    for key in where[:-1]:
+        target = target[key]
+    target[where[-1]] = value
+    with pytest.raises(NetworkFormatError) as info:
+        load_network(data)
+    assert str(info.value).startswith(field)
+    assert info.value.field.startswith(field)
+
+
+def test_the_unchanged_small_network_loads():
+    net = load_network(_two_node_network())
+    assert net.n_nodes == 2
