@@ -56,7 +56,7 @@ class Health(BaseModel):
     status: Literal["ok"]
     version: str = Field(description="Version of the installed evplan package")
     api_version: str = Field(description="Version of the HTTP API (the /v1 paths)")
-    database: str = Field(description='"sqlite" file or "memory"')
+    database: str = Field(description='"sqlite" file, "memory" or "postgresql"')
 
 
 class Readiness(BaseModel):
