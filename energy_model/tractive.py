@@ -40,6 +40,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .checks import finite_number
+
 GRAVITY_MPS2 = 9.80665
 """Standard gravity [m/s^2]."""
 
@@ -47,29 +49,15 @@ AIR_DENSITY_KGPM3 = 1.225
 """Air density of the ISA atmosphere at sea level, 15 degC [kg/m^3]."""
 
 
-def _finite(name: str, value, *, positive: bool = False, nonnegative: bool = False) -> float:
-    try:
-        x = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a real number, got {value!r}") from None
-    if not math.isfinite(x):
-        raise ValueError(f"{name} must be finite, got {value!r}")
-    if positive and x <= 0:
-        raise ValueError(f"{name} must be positive, got {value!r}")
-    if nonnegative and x < 0:
-        raise ValueError(f"{name} must be non-negative, got {value!r}")
-    return x
-
-
 def _efficiency(name: str, value) -> float:
-    x = _finite(name, value)
+    x = finite_number(name, value)
     if not 0 < x <= 1:
         raise ValueError(f"{name} must be in (0, 1], got {value!r}")
     return x
 
 
 def _slope(value) -> float:
-    x = _finite("slope_rad", value)
+    x = finite_number("slope_rad", value)
     if not -math.pi / 2 < x < math.pi / 2:
         raise ValueError(f"slope_rad must lie strictly between -pi/2 and pi/2, got {value!r}")
     return x
@@ -96,10 +84,10 @@ def aerodynamic_coefficient(
     float
         ``Kv`` [N s^2/m^2] (battery-side force per squared speed).
     """
-    cd = _finite("drag_coefficient", drag_coefficient, nonnegative=True)
-    af = _finite("frontal_area_m2", frontal_area_m2, nonnegative=True)
+    cd = finite_number("drag_coefficient", drag_coefficient, nonnegative=True)
+    af = finite_number("frontal_area_m2", frontal_area_m2, nonnegative=True)
     eta = _efficiency("drivetrain_efficiency", drivetrain_efficiency)
-    rho = _finite("air_density_kgpm3", air_density_kgpm3, nonnegative=True)
+    rho = finite_number("air_density_kgpm3", air_density_kgpm3, nonnegative=True)
     return rho * cd * af / (2.0 * eta)
 
 
@@ -126,8 +114,8 @@ def traction_coefficient(
     float
         ``Kt`` [N].
     """
-    frl = _finite("rolling_coefficient", rolling_coefficient, nonnegative=True)
-    m = _finite("mass_kg", mass_kg, positive=True)
+    frl = finite_number("rolling_coefficient", rolling_coefficient, nonnegative=True)
+    m = finite_number("mass_kg", mass_kg, positive=True)
     eta = _efficiency("drivetrain_efficiency", drivetrain_efficiency)
     theta = _slope(slope_rad)
     return m * GRAVITY_MPS2 * (frl * math.cos(theta) + math.sin(theta)) / eta
@@ -163,10 +151,10 @@ def copper_loss_coefficient(
     float
         ``Km`` [W/N^2].
     """
-    ra = _finite("armature_resistance_ohm", armature_resistance_ohm, nonnegative=True)
-    k = _finite("torque_constant_nm_per_a", torque_constant_nm_per_a, positive=True)
-    r = _finite("wheel_radius_m", wheel_radius_m, positive=True)
-    g = _finite("gear_ratio", gear_ratio, positive=True)
+    ra = finite_number("armature_resistance_ohm", armature_resistance_ohm, nonnegative=True)
+    k = finite_number("torque_constant_nm_per_a", torque_constant_nm_per_a, positive=True)
+    r = finite_number("wheel_radius_m", wheel_radius_m, positive=True)
+    g = finite_number("gear_ratio", gear_ratio, positive=True)
     if isinstance(motor_count, bool) or not isinstance(motor_count, (int, np.integer)):
         raise ValueError(f"motor_count must be a positive integer, got {motor_count!r}")
     if motor_count < 1:
@@ -341,8 +329,8 @@ class TractiveModel:
         -------
         TractiveModel
         """
-        m0 = _finite("mass_kg", mass_kg, positive=True)
-        payload = _finite("payload_kg", payload_kg, nonnegative=True)
+        m0 = finite_number("mass_kg", mass_kg, positive=True)
+        payload = finite_number("payload_kg", payload_kg, nonnegative=True)
         theta = _slope(slope_rad)
         eta = _efficiency("drivetrain_efficiency", drivetrain_efficiency)
         m = m0 + payload

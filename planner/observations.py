@@ -35,21 +35,9 @@ from collections.abc import Iterable
 
 import numpy as np
 
+from energy_model.checks import finite_number
+
 __all__ = ["ObservationStore", "observations_from_trace"]
-
-
-def _finite(name, value, *, positive=False, nonneg=False):
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number, got {value!r}") from None
-    if not math.isfinite(v):
-        raise ValueError(f"{name} must be finite, got {value!r}")
-    if positive and v <= 0:
-        raise ValueError(f"{name} must be positive, got {value!r}")
-    if nonneg and v < 0:
-        raise ValueError(f"{name} must be non-negative, got {value!r}")
-    return v
 
 
 class ObservationStore:
@@ -64,14 +52,14 @@ class ObservationStore:
     """
 
     def __init__(self, payload_bin_kg: float = 250.0, prior_count: float = 3.0):
-        self.payload_bin_kg = _finite("payload_bin_kg", payload_bin_kg, positive=True)
-        self.prior_count = _finite("prior_count", prior_count, nonneg=True)
+        self.payload_bin_kg = finite_number("payload_bin_kg", payload_bin_kg, positive=True)
+        self.prior_count = finite_number("prior_count", prior_count, nonnegative=True)
         self._stats: dict[tuple[str, str, int], list] = {}  # key -> [n, mean, M2]
 
     # ------------------------------------------------------------------ recording
     def payload_class(self, payload_kg: float) -> int:
         """Class ``floor(payload_kg / payload_bin_kg)`` of a payload [kg]."""
-        p = _finite("payload_kg", payload_kg, nonneg=True)
+        p = finite_number("payload_kg", payload_kg, nonnegative=True)
         return int(math.floor(p / self.payload_bin_kg))
 
     def record(self, source, target, payload_kg, energy_wh, count=1) -> None:
@@ -82,7 +70,7 @@ class ObservationStore:
         """
         if not isinstance(source, str) or not source or not isinstance(target, str) or not target:
             raise ValueError(f"source and target must be node ids, got {source!r}, {target!r}")
-        x = _finite("energy_wh", energy_wh)
+        x = finite_number("energy_wh", energy_wh)
         if isinstance(count, bool) or not isinstance(count, (int, np.integer)) or count < 1:
             raise ValueError(f"count must be a positive integer, got {count!r}")
         key = (source, target, self.payload_class(payload_kg))
@@ -402,10 +390,10 @@ def observations_from_trace(
         raise ValueError(f"trace must be an energy_model.trace.Trace, got {type(trace).__name__}")
     if len(trace) < 4:
         raise ValueError(f"trace has {len(trace)} samples; at least 4 are needed")
-    payload = _finite("payload_kg", payload_kg, nonneg=True)
-    sigma = _finite("gnss_sigma_m", gnss_sigma_m, positive=True)
-    dmax = _finite("max_distance_m", max_distance_m, positive=True)
-    cov = _finite("min_coverage", min_coverage)
+    payload = finite_number("payload_kg", payload_kg, nonnegative=True)
+    sigma = finite_number("gnss_sigma_m", gnss_sigma_m, positive=True)
+    dmax = finite_number("max_distance_m", max_distance_m, positive=True)
+    cov = finite_number("min_coverage", min_coverage)
     if not 0 < cov <= 1:
         raise ValueError(f"min_coverage must lie in (0, 1], got {min_coverage!r}")
     try:
