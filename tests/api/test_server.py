@@ -3,10 +3,6 @@
 from __future__ import annotations
 
 import os
-import socket
-import subprocess
-import sys
-import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -15,58 +11,23 @@ import pytest
 
 from energy_model.vehicle import Vehicle
 from tests.api.test_app import line_drive, line_network, one_terrain, small_network, vehicle
+from tests.live_server import ServeProcess
 
 ROOT = Path(__file__).resolve().parents[2]
 KEY = "server-test-key"
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-class Server:
+class Server(ServeProcess):
     """``evplan serve`` in a subprocess; ``stop()`` ends it and waits."""
 
     def __init__(self, db: Path, api_key: str | None = None):
-        self.port = _free_port()
-        self.url = f"http://127.0.0.1:{self.port}"
         env = dict(os.environ)
         env.pop("EVPLAN_DB", None)
         if api_key is None:
             env.pop("EVPLAN_API_KEY", None)
         else:
             env["EVPLAN_API_KEY"] = api_key  # from the environment, as documented
-        cmd = [sys.executable, "-m", "api.cli", "serve", "--host", "127.0.0.1"]
-        cmd += ["--port", str(self.port), "--db", str(db), "--log-level", "warning"]
-        self.proc = subprocess.Popen(
-            cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT
-        )
-        deadline = time.monotonic() + 60
-        while True:
-            if self.proc.poll() is not None:
-                out = self.proc.stdout.read().decode(errors="replace")
-                raise RuntimeError(f"server exited with {self.proc.returncode}:\n{out}")
-            try:
-                if httpx.get(self.url + "/healthz", timeout=1).status_code == 200:
-                    break
-            except httpx.TransportError:
-                pass
-            if time.monotonic() > deadline:
-                self.stop()
-                raise RuntimeError("server did not answer /healthz within 60 s")
-            time.sleep(0.1)
-
-    def stop(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(20)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(10)
-        self.proc.stdout.close()
+        super().__init__(db, env, deadline_s=60.0)
 
 
 @pytest.fixture
