@@ -66,14 +66,26 @@ def test_run_scenario_with_a_client_writes_the_serial_files(client, tmp_path):
         assert (tmp_path / "dask" / name).read_bytes() == (tmp_path / "serial" / name).read_bytes()
 
 
-def test_progress_bar_follows_the_tasks(client, capsys, monkeypatch):
-    import re
+def test_progress_bar_follows_the_tasks(client, monkeypatch):
     import sys
+
+    import tqdm
+
+    seen = []
+
+    class RecordingBar(tqdm.tqdm):
+        def update(self, n=1):
+            out = super().update(n)
+            seen.append(self.n)
+            return out
 
     scenario = load_scenario(EXAMPLES / "farm.toml")
     monkeypatch.setattr(sys.stderr, "isatty", lambda: True)
+    monkeypatch.setattr(tqdm, "tqdm", RecordingBar)
     compute_scenario_distributed(scenario, client, progress=True, chunk_size=1)
-    err = capsys.readouterr().err
-    counts = {int(m) for m in re.findall(rf"(\d+)/{scenario.combinations}", err)}
-    assert len(counts - {0}) >= 2, err[-500:]
-    assert max(counts) <= scenario.combinations
+    # The bar advances once per finished task, never past the total, and ends full
+    # (counted on the bar itself: what reaches the terminal depends on tqdm's refresh timer).
+    assert len(seen) >= 2
+    assert seen == sorted(seen)
+    assert seen[0] > 0
+    assert seen[-1] == scenario.combinations
