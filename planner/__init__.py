@@ -15,6 +15,7 @@ _EXPORTS = {
     "UnknownTerrain": "errors",
     "NetworkFormatError": "errors",
     "RouteInfeasible": "errors",
+    "BudgetExceeded": "errors",
     # request / answer models
     "Query": "models",
     "Answer": "models",
