@@ -302,7 +302,9 @@ def test_sqlite_uses_wal(tmp_path):
 def test_uncommitted_write_is_absent_after_crash(tmp_path):
     """A SQLite writer that dies inside its transaction leaves no partial row behind."""
     path = tmp_path / "db.sqlite"
-    open_store(str(path)).put("vehicle", "keep", "1")
+    writer = open_store(str(path))
+    writer.put("vehicle", "keep", "1")
+    writer.close()
     code = (
         "import os, sqlite3, sys\n"
         "c = sqlite3.connect(sys.argv[1], isolation_level=None)\n"
@@ -320,7 +322,9 @@ def test_uncommitted_write_is_absent_after_crash(tmp_path):
 
 def test_uncommitted_postgres_write_is_absent_after_crash(pg_url):
     """A PostgreSQL client killed inside its transaction leaves nothing behind."""
-    open_store(pg_url).put("vehicle", "keep", "1")
+    writer = open_store(pg_url)
+    writer.put("vehicle", "keep", "1")
+    writer.close()
     code = (
         "import os, sys, psycopg\n"
         "c = psycopg.connect(sys.argv[1])\n"
