@@ -1,6 +1,7 @@
 """The README's "Dispatch over HTTP" shell examples, run as written against a real
 ``evplan serve`` on loopback (only the port is changed), with the files shipped in the
-repository; every curl must succeed (``--fail-with-body``) and answer JSON."""
+repository; every curl must succeed (``--fail-with-body``) and answer JSON, and every figure
+the README shows after ``# ->`` must be in one of the answers, to the digits shown."""
 
 from __future__ import annotations
 
@@ -26,6 +27,33 @@ def _dispatch_blocks() -> list[str]:
     start = text.index("### Dispatch over HTTP")
     end = text.index("\n### ", start + 10)
     return re.findall(r"```bash\n(.*?)```", text[start:end], flags=re.S)
+
+
+def _claims(script: str) -> list[dict]:
+    """The ``"key": value`` pairs (numbers, booleans) of every ``# -> {...}`` line."""
+    out = []
+    for line in re.findall(r"#\s*->\s*(\{.*)", script):
+        pairs = re.findall(r'"(\w+)":\s*(-?\d+(?:\.\d+)?(?:e-?\d+)?|true|false)', line)
+        if pairs:
+            out.append({k: json.loads(v) if v in ("true", "false") else v for k, v in pairs})
+    return out
+
+
+def _matches(answer: dict, claim: dict) -> bool:
+    """``answer`` has every value of ``claim``, numbers to the digits the claim shows."""
+    for key, shown in claim.items():
+        if key not in answer:
+            return False
+        if isinstance(shown, bool):
+            if answer[key] is not shown:
+                return False
+            continue
+        decimals = len(shown.split(".")[1]) if "." in shown else 0
+        if not isinstance(answer[key], (int, float)) or isinstance(answer[key], bool):
+            return False
+        if abs(answer[key] - float(shown)) > 0.5 * 10.0**-decimals + 1e-12:
+            return False
+    return True
 
 
 def _free_port() -> int:
@@ -91,3 +119,43 @@ def test_the_readme_dispatch_examples_run_as_written(server, tmp_path):
     calibration = next(a for a in answers if a.get("method") == "means")
     assert set(calibration["Kt"]) == {"yard", "farm_track", "paddock"}
     assert any(a.get("status") == "ok" and a.get("version") for a in answers)
+    # every figure shown after "# ->" is what the service answered
+    claims = _claims(script)
+    assert len(claims) >= 3
+    for claim in claims:
+        assert any(_matches(a, claim) for a in answers), (claim, answers)
+    _check_learned_route(answers)
+
+
+def _check_learned_route(answers: list[dict]) -> None:
+    """The observations of examples/traversals.json reach the route on farm_geo: its energy
+    is the library's with the same observations, and not the model's alone."""
+    import planner
+    from energy_model.trace import Trace
+    from planner.observations import ObservationStore, observations_from_trace
+
+    body = json.loads((ROOT / "examples" / "traversals.json").read_text())
+    recorded = next(a for a in answers if a.get("network_id") == "farm_geo" and "traversals" in a)
+    assert recorded["traversals"] == 7 * len(body["traces"]) and recorded["edges_updated"] == 7
+    stored = next(a for a in answers if a.get("network_id") == "farm_geo" and "records" in a)
+    assert sum(r["count"] for r in stored["records"]) == recorded["traversals"]
+    route = [a for a in answers if "feasible" in a][-1]
+    net = planner.load_network(ROOT / "examples" / "farm_geodetic.json")
+    vehicle = json.loads((ROOT / "examples" / "tractor.json").read_text())
+    obs = ObservationStore()
+    for t in body["traces"]:
+        trace = Trace(t["time_s"], t["lat_deg"], t["lon_deg"])
+        obs.record_many(observations_from_trace(net, trace, vehicle, body["payload_kg"]))
+    query = {"vehicle": vehicle, "origin": "home_paddock", "destination": "far_paddock"}
+    query |= {"objective": "energy", "payload_kg": body["payload_kg"]}
+    learned = planner.plan(query, net, observations=obs)
+    model = planner.plan(query, net)
+    assert route["feasible"] and route["path"] == learned.path
+    assert route["energy_wh"] == pytest.approx(learned.energy_wh, rel=1e-9)
+    assert abs(route["energy_wh"] - model.energy_wh) > 1.0  # the observations moved it
+    shown = re.search(r"([\d.]+) Wh here against ([\d.]+) from the model alone", README.read_text())
+    assert shown, "the README states the learned and the model energy of the farm_geo route"
+    assert (float(shown[1]), float(shown[2])) == (
+        round(learned.energy_wh, 1),
+        round(model.energy_wh, 1),
+    )
