@@ -10,6 +10,14 @@ with ``w_i = 1`` or the given standard deviation of ``p_i``. Confidence interval
 intervals from the Jacobian at the optimum, ``cov = s^2 (J^T J)^{-1}`` with the residual
 variance ``s^2 = sum(r^2) / (n - p)`` (or ``s^2 = 1`` with ``absolute_sigma``), and Student's
 t quantile with ``n - p`` degrees of freedom.
+
+With few distinct speeds per terrain (two, as in the thesis's chapter 5) ``Km`` is often not
+identifiable: the cost falls by hundredths of a watt along a ridge ``Km`` -> large, ``Kv``,
+``Kt`` -> small, and the optimiser runs out of evaluations. :func:`fit_at_fixed_km` is the
+profile fit (``Kv`` and ``Kt`` per terrain at a given ``Km``), and
+:func:`identify_with_fallback` the full fit that falls back on it: the plain fit; on failure
+the full fit restarted from the profile fit at a fallback ``Km``; if that fails too, the
+profile fit itself, with ``Km`` fixed (interval ``[Km, Km]``) and a note saying so.
 """
 
 from __future__ import annotations
@@ -21,15 +29,34 @@ import numpy as np
 
 from .tractive import TractiveModel
 
-__all__ = ["IdentificationError", "IdentificationResult", "identify_parameters"]
+__all__ = [
+    "FallbackIdentification",
+    "IdentificationError",
+    "IdentificationResult",
+    "fit_at_fixed_km",
+    "identify_parameters",
+    "identify_with_fallback",
+]
 
 
 class IdentificationError(ValueError):
-    """The parameter fit failed; ``optimizer_message`` holds what the optimiser said."""
+    """The parameter fit failed.
 
-    def __init__(self, message: str, optimizer_message: str = "") -> None:
+    Attributes
+    ----------
+    optimizer_message : str
+        What the optimiser said.
+    reason : str
+        ``"optimizer"`` (no start converged) or ``"singular"`` (the Jacobian at the optimum
+        is singular: the trials cannot separate the parameters, at any fixed ``Km`` either).
+    """
+
+    def __init__(
+        self, message: str, optimizer_message: str = "", *, reason: str = "optimizer"
+    ) -> None:
         super().__init__(message if not optimizer_message else f"{message}: {optimizer_message}")
         self.optimizer_message = optimizer_message
+        self.reason = reason
 
 
 @dataclass(frozen=True)
@@ -63,6 +90,10 @@ class IdentificationResult:
         Residual degrees of freedom, trials minus parameters [-].
     confidence : float
         Coverage of the intervals [-].
+    fixed : dict of str to float
+        Parameters held fixed rather than fitted (``{"Km": value}`` from
+        :func:`fit_at_fixed_km`; empty from :func:`identify_parameters`); their interval is
+        ``[value, value]`` and their standard error 0 [parameter units].
     """
 
     Km: float
@@ -77,6 +108,7 @@ class IdentificationResult:
     standard_errors: dict = field(default_factory=dict)
     dof: int = 0
     confidence: float = 0.95
+    fixed: dict = field(default_factory=dict)
 
     @property
     def terrains(self) -> tuple:
@@ -151,6 +183,38 @@ def _vector(name: str, values) -> np.ndarray:
         bad = int(np.flatnonzero(~np.isfinite(a))[0])
         raise ValueError(f"{name} contains NaN or infinite values (first at trial {bad})")
     return a
+
+
+def _trials(mean_speed_mps, mean_power_w, terrain, *, shared):
+    """Checked per-trial arrays: speeds [m/s], powers [W], terrain labels, terrain index."""
+    v = _vector("mean_speed_mps", mean_speed_mps)
+    p = _vector("mean_power_w", mean_power_w)
+    n = v.shape[0]
+    if p.shape[0] != n:
+        raise ValueError(
+            f"mean_power_w has {p.shape[0]} trials but mean_speed_mps has {n}; lengths differ"
+        )
+    if np.any(v < 0):
+        raise ValueError("mean_speed_mps must be non-negative")
+    if isinstance(terrain, str):
+        raise ValueError("terrain must be a sequence of labels, one per trial, not one string")
+    try:
+        labels_in = [str(t) for t in terrain]
+    except TypeError:
+        raise ValueError("terrain must be a sequence of labels, one per trial") from None
+    if len(labels_in) != n:
+        raise ValueError(f"terrain has {len(labels_in)} labels but mean_speed_mps has {n} trials")
+    labels = list(dict.fromkeys(labels_in))
+    idx = np.array([labels.index(t) for t in labels_in], dtype=int)
+    n_par = len(shared) + len(labels)
+    if n < n_par:
+        names = ", ".join(shared) + " and Kt"
+        fixed = "" if "Km" in shared else "; Km fixed"
+        raise ValueError(
+            f"mean_speed_mps: {n} trials are fewer than the {n_par} parameters "
+            f"({names} for {len(labels)} terrains{fixed})"
+        )
+    return v, p, labels, idx
 
 
 def _residual_parts(x, v, idx):
@@ -266,32 +330,10 @@ def identify_parameters(
     import scipy.optimize
     import scipy.stats
 
-    v = _vector("mean_speed_mps", mean_speed_mps)
-    p = _vector("mean_power_w", mean_power_w)
+    v, p, labels, idx = _trials(mean_speed_mps, mean_power_w, terrain, shared=("Km", "Kv"))
     n = v.shape[0]
-    if p.shape[0] != n:
-        raise ValueError(
-            f"mean_power_w has {p.shape[0]} trials but mean_speed_mps has {n}; lengths differ"
-        )
-    if np.any(v < 0):
-        raise ValueError("mean_speed_mps must be non-negative")
-    if isinstance(terrain, str):
-        raise ValueError("terrain must be a sequence of labels, one per trial, not one string")
-    try:
-        labels_in = [str(t) for t in terrain]
-    except TypeError:
-        raise ValueError("terrain must be a sequence of labels, one per trial") from None
-    if len(labels_in) != n:
-        raise ValueError(f"terrain has {len(labels_in)} labels but mean_speed_mps has {n} trials")
-    labels = list(dict.fromkeys(labels_in))
-    idx = np.array([labels.index(t) for t in labels_in], dtype=int)
     n_terrain = len(labels)
     n_par = 2 + n_terrain
-    if n < n_par:
-        raise ValueError(
-            f"mean_speed_mps: {n} trials are fewer than the {n_par} parameters "
-            f"(Km, Kv and Kt for {n_terrain} terrains)"
-        )
     if power_std_w is None:
         w = np.ones(n)
     else:
@@ -353,6 +395,7 @@ def identify_parameters(
             "parameters are not identifiable from these trials (singular Jacobian; each "
             "terrain needs trials at more than one speed and the speeds must separate Km and Kv)",
             best.message,
+            reason="singular",
         )
     r_weighted = fun(x)
     dof = n - n_par
@@ -406,3 +449,302 @@ def identify_parameters(
         dof=dof,
         confidence=float(confidence),
     )
+
+
+def fit_at_fixed_km(
+    mean_speed_mps,
+    mean_power_w,
+    terrain,
+    km,
+    *,
+    confidence: float = 0.95,
+    max_nfev: int = 2000,
+) -> IdentificationResult:
+    """Fit ``Kv`` and a ``Kt`` per terrain to per-trial means at a fixed ``Km`` (Eq. 3.2).
+
+    The profile of :func:`identify_parameters` along ``Km``: the same residuals
+    ``P(v_i; Km, Kv, Kt[terrain_i]) - p_i`` with ``Km`` held at ``km``, bounds ``Kv >= 0``,
+    Wald intervals from the Jacobian of the fitted parameters (``cov = s^2 (J^T J)^{-1}``,
+    ``s^2 = sum(r^2) / (n - p)`` with ``p = 1 +`` terrains, Student's t quantile). The start
+    is exact for noise-free trials: each trial's force ``F`` from ``Km F^2 + v F = p``, then
+    ``F = Kv v^2 + Kt`` by linear least squares.
+
+    Parameters
+    ----------
+    mean_speed_mps : array_like
+        Mean speed of each trial, shape ``(n,)``, non-negative [m/s].
+    mean_power_w : array_like
+        Mean electrical power of each trial, shape ``(n,)`` [W].
+    terrain : sequence of str
+        Terrain label of each trial, length ``n``.
+    km : float
+        The fixed copper-loss coefficient, finite, non-negative [W/N^2].
+    confidence : float
+        Coverage of the confidence intervals, in (0, 1) [-].
+    max_nfev : int
+        Largest number of residual evaluations of the optimiser [-].
+
+    Returns
+    -------
+    IdentificationResult
+        ``Km`` equal to ``km`` with interval ``[km, km]``, standard error 0, a zero row and
+        column in ``covariance``, and ``fixed == {"Km": km}``; ``dof`` counts only the fitted
+        parameters.
+
+    Raises
+    ------
+    ValueError
+        For a bad ``km`` or bad trials (as :func:`identify_parameters`; here at least
+        ``1 +`` terrains trials).
+    IdentificationError
+        If the optimiser fails or ``Kv`` and the ``Kt`` cannot be separated (one speed per
+        terrain: singular Jacobian).
+    """
+    import scipy.optimize
+    import scipy.stats
+
+    try:
+        km = float(km)
+    except (TypeError, ValueError):
+        raise ValueError(f"km must be a number [W/N^2], got {km!r}") from None
+    if not math.isfinite(km) or km < 0:
+        raise ValueError(f"km must be finite and non-negative [W/N^2], got {km!r}")
+    v, p, labels, idx = _trials(mean_speed_mps, mean_power_w, terrain, shared=("Kv",))
+    if isinstance(max_nfev, bool) or not isinstance(max_nfev, (int, np.integer)) or max_nfev < 1:
+        raise ValueError(f"max_nfev must be a positive integer, got {max_nfev!r}")
+    if not 0 < confidence < 1:
+        raise ValueError(f"confidence must be in (0, 1), got {confidence!r}")
+    n = v.shape[0]
+    n_terrain = len(labels)
+    n_fit = 1 + n_terrain
+
+    def full(y):
+        return np.concatenate([[km], y])
+
+    def fun(y):
+        return _residual_parts(full(y), v, idx)[0] - p
+
+    def jac(y):
+        return _jacobian(full(y), v, idx, n_terrain)[:, 1:]
+
+    # start: the force of each trial from Km F^2 + v F - p = 0 (the root that is F = p / v
+    # at Km = 0), then F = Kv v^2 + Kt by linear least squares
+    with np.errstate(divide="ignore", invalid="ignore"):
+        root = np.sqrt(np.maximum(v * v + 4.0 * km * p, 0.0))
+        force = np.where(v + root > 0, 2.0 * p / (v + root), 0.0)
+    M = np.zeros((n, n_fit))
+    M[:, 0] = v * v
+    M[np.arange(n), 1 + idx] = 1.0
+    y0, *_ = np.linalg.lstsq(M, force, rcond=None)
+    y0[0] = max(float(y0[0]), 0.0)
+    lower = np.full(n_fit, -np.inf)
+    lower[0] = 0.0
+    try:
+        sol = scipy.optimize.least_squares(
+            fun,
+            y0,
+            jac=jac,
+            bounds=(lower, np.full(n_fit, np.inf)),
+            method="trf",
+            x_scale="jac",
+            xtol=1e-15,
+            ftol=1e-15,
+            gtol=1e-15,
+            max_nfev=int(max_nfev),
+        )
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        raise IdentificationError(f"fit at fixed Km = {km:.6g} W/N^2 failed", str(exc)) from None
+    if sol.status <= 0 or not np.all(np.isfinite(sol.x)):
+        raise IdentificationError(f"fit at fixed Km = {km:.6g} W/N^2 failed", sol.message)
+    y = sol.x
+    J = jac(y)
+    sv = np.linalg.svd(J, compute_uv=False)
+    if sv[-1] <= sv[0] * 1e-10:
+        raise IdentificationError(
+            f"Kv and Kt are not identifiable from these trials at fixed Km = {km:.6g} W/N^2 "
+            "(singular Jacobian; each terrain needs trials at more than one speed)",
+            sol.message,
+            reason="singular",
+        )
+    r = fun(y)
+    dof = n - n_fit
+    if dof > 0:
+        cov_fit = np.linalg.inv(J.T @ J) * float(r @ r) / dof
+        quantile = float(scipy.stats.t.ppf(0.5 + confidence / 2, dof))
+    else:
+        cov_fit = np.full((n_fit, n_fit), np.inf)
+        quantile = math.inf
+    cov = np.zeros((n_fit + 1, n_fit + 1))
+    cov[1:, 1:] = cov_fit
+    x = full(y)
+    names = ("Km", "Kv", *(f"Kt[{t}]" for t in labels))
+    se = np.sqrt(np.diag(cov))
+    intervals = {"Km": (km, km)}
+    for k in range(1, n_fit + 1):
+        half = quantile * se[k]
+        lo, hi = x[k] - half, x[k] + half
+        if k == 1:
+            lo = max(lo, 0.0)
+        intervals[names[k]] = (float(lo), float(hi))
+    message = sol.message
+    if sol.active_mask[0] != 0:
+        message += " (at the bound 0: Kv; its interval is one-sided)"
+    message += f" (Km fixed at {km:.6g} W/N^2, not fitted)"
+    if dof == 0:
+        message += " (no residual degrees of freedom: intervals are unbounded)"
+    return IdentificationResult(
+        Km=km,
+        Kv=float(x[1]),
+        Kt={t: float(x[2 + k]) for k, t in enumerate(labels)},
+        residuals_w=r,
+        rmse_w=float(np.sqrt(np.mean(r**2))),
+        confidence_intervals=intervals,
+        covariance=cov,
+        parameter_names=names,
+        message=message,
+        standard_errors={name: float(se[k]) for k, name in enumerate(names)},
+        dof=dof,
+        confidence=float(confidence),
+        fixed={"Km": km},
+    )
+
+
+@dataclass(frozen=True)
+class FallbackIdentification:
+    """Result of :func:`identify_with_fallback`.
+
+    Parameters
+    ----------
+    fit : IdentificationResult
+        The parameters kept (``fit.fixed == {"Km": ..}`` when ``Km`` was fixed).
+    stage : str
+        What gave them: ``"fitted"`` (the plain fit of :func:`identify_parameters`),
+        ``"restarted"`` (the full fit started from the fit at the fallback ``Km``, after the
+        default starts failed) or ``"fixed_km"`` (both failed: :func:`fit_at_fixed_km` at
+        the fallback ``Km``).
+    note : str or None
+        What was done and why, in words; None for ``"fitted"``.
+    """
+
+    fit: IdentificationResult
+    stage: str
+    note: str | None = None
+
+    @property
+    def km_fixed(self) -> bool:
+        """Whether ``Km`` was held fixed rather than fitted."""
+        return "Km" in self.fit.fixed
+
+
+def identify_with_fallback(
+    mean_speed_mps,
+    mean_power_w,
+    terrain,
+    *,
+    km_fallback=None,
+    km_fallback_source: str | None = None,
+    confidence: float = 0.95,
+    max_nfev: int = 2000,
+) -> FallbackIdentification:
+    """Fit ``Km``, ``Kv`` and a ``Kt`` per terrain (Eq. 3.2), falling back on a fixed ``Km``.
+
+    1. :func:`identify_parameters` from its default starts; if it succeeds, that fit
+       (``stage="fitted"``, no note).
+    2. Otherwise, with ``km_fallback``: :func:`fit_at_fixed_km` at ``km_fallback``, and
+       :func:`identify_parameters` again from it (``stage="restarted"``).
+    3. If that fails too, the fit at ``km_fallback`` itself (``stage="fixed_km"``: interval
+       of ``Km`` ``[Km, Km]``, ``fit.fixed == {"Km": km_fallback}``); the note compares its
+       RMSE with the fit at ``10 km_fallback`` to show the ridge along ``Km``.
+
+    There is no default ``km_fallback``: ``Km`` ranges over orders of magnitude between
+    vehicles (about 0.85 W/N^2 for the thesis's robot, 3e-5 W/N^2 for a car), so a value that
+    the trials cannot give must come from the caller (the thesis's Table 5.1 fit in the
+    chapter-5 reproduction, a known motor, a similar vehicle).
+
+    Parameters
+    ----------
+    mean_speed_mps : array_like
+        Mean speed of each trial, shape ``(n,)``, non-negative [m/s].
+    mean_power_w : array_like
+        Mean electrical power of each trial, shape ``(n,)`` [W].
+    terrain : sequence of str
+        Terrain label of each trial, length ``n``.
+    km_fallback : float, optional
+        Copper-loss coefficient to fall back on, finite, non-negative [W/N^2]. Without it,
+        a failed plain fit raises its :class:`IdentificationError`.
+    km_fallback_source : str, optional
+        Where ``km_fallback`` comes from, quoted in the note (``"fit of Table 5.1"``).
+    confidence : float
+        Coverage of the confidence intervals, in (0, 1) [-].
+    max_nfev : int
+        Largest number of residual evaluations per start of the optimiser [-].
+
+    Returns
+    -------
+    FallbackIdentification
+
+    Raises
+    ------
+    ValueError
+        For bad trials or a bad ``km_fallback``.
+    IdentificationError
+        The plain fit failed and no ``km_fallback`` was given, or the fit at
+        ``km_fallback`` failed as well (e.g. one speed per terrain, ``reason="singular"``).
+    """
+    if km_fallback is not None:
+        try:
+            km = float(km_fallback)
+        except (TypeError, ValueError):
+            raise ValueError(f"km_fallback must be a number [W/N^2], got {km_fallback!r}") from None
+        if not math.isfinite(km) or km < 0:
+            raise ValueError(f"km_fallback must be finite and non-negative [W/N^2], got {km!r}")
+    options = {"confidence": confidence, "max_nfev": max_nfev}
+    try:
+        fit = identify_parameters(mean_speed_mps, mean_power_w, terrain, **options)
+    except IdentificationError as exc:
+        if km_fallback is None:
+            raise
+        first = exc
+    else:
+        return FallbackIdentification(fit=fit, stage="fitted", note=None)
+    source = f" ({km_fallback_source})" if km_fallback_source else ""
+    try:
+        profile = fit_at_fixed_km(mean_speed_mps, mean_power_w, terrain, km, **options)
+    except IdentificationError as exc:
+        raise IdentificationError(
+            f"{first}; the fit at the fallback Km = {km:.6g} W/N^2{source} failed as well",
+            exc.optimizer_message or str(exc),
+            reason=exc.reason,
+        ) from exc
+    start = {"Km": profile.Km, "Kv": profile.Kv, "Kt": dict(profile.Kt)}
+    try:
+        fit = identify_parameters(mean_speed_mps, mean_power_w, terrain, initial=start, **options)
+    except IdentificationError as exc:
+        second = exc.optimizer_message or str(exc)
+    else:
+        note = (
+            f"Km, Kv, Kt per terrain fitted, started from the fit at Km = {km:.6g} W/N^2"
+            f"{source} after the default starts failed: {first}"
+        )
+        return FallbackIdentification(fit=fit, stage="restarted", note=note)
+    far = None
+    if km > 0:
+        try:
+            far = fit_at_fixed_km(mean_speed_mps, mean_power_w, terrain, 10.0 * km, **options)
+        except IdentificationError:
+            far = None
+    rmse = f"profile RMSE {profile.rmse_w:.4f} W at Km = {km:.6g}"
+    if far is not None:
+        rmse += f", {far.rmse_w:.4f} W at Km = {10.0 * km:.6g}"
+    if far is not None and far.rmse_w < profile.rmse_w:
+        why = (
+            f"the cost falls along Km ({rmse} W/N^2), so Km is not identifiable from these "
+            "trials (too few distinct speeds per terrain)"
+        )
+    else:
+        why = f"Km could not be fitted from these trials ({rmse} W/N^2)"
+    note = (
+        f"full fit failed ({first}; from the profile fit as well: {second}): {why}; Km fixed "
+        f"at {km:.6g} W/N^2{source}, Kv and Kt per terrain fitted"
+    )
+    return FallbackIdentification(fit=profile, stage="fixed_km", note=note)

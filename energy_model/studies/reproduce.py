@@ -37,7 +37,6 @@ from pathlib import Path
 
 import numpy as np
 
-from ..tractive import TractiveModel
 from .simulation import (
     SPEEDS_MPS,
     TABLE_5_1,
@@ -227,55 +226,6 @@ def _trial_powers(res: TrialResult, model) -> dict:
     return out
 
 
-@dataclass(frozen=True)
-class ProfileFit:
-    """Tractive parameters with ``Km`` fixed, ``Kv`` and ``Kt`` per terrain fitted."""
-
-    Km: float
-    Kv: float
-    Kt: dict
-    rmse_w: float
-    confidence_intervals: dict
-
-    def model(self, terrain) -> TractiveModel:
-        return TractiveModel(Km=self.Km, Kv=self.Kv, Kt=self.Kt[terrain])
-
-
-def _profile_fit(mean_speed_mps, mean_power_w, terrain, km) -> ProfileFit:
-    """Least squares of Eq. 3.2 for ``Kv`` and ``Kt`` per terrain at fixed ``Km``, with Wald
-    95 % intervals from the Jacobian (``cov = s^2 (J^T J)^-1``)."""
-    import scipy.optimize
-    import scipy.stats
-
-    v = np.asarray(mean_speed_mps, dtype=float)
-    p = np.asarray(mean_power_w, dtype=float)
-    labels = list(dict.fromkeys(terrain))
-    idx = np.array([labels.index(t) for t in terrain])
-
-    def fun(x):
-        f = x[0] * v * v + x[1:][idx]
-        return km * f * f + f * v - p
-
-    x0 = np.concatenate([[1.0], np.full(len(labels), 5.0)])
-    sol = scipy.optimize.least_squares(fun, x0, bounds=([0.0] + [-np.inf] * len(labels), np.inf))
-    if not sol.success:
-        raise ValueError(f"profile fit with Km fixed failed: {sol.message}")
-    dof = max(v.size - sol.x.size, 1)
-    s2 = float(sol.fun @ sol.fun) / dof
-    cov = s2 * np.linalg.pinv(sol.jac.T @ sol.jac)
-    half = scipy.stats.t.ppf(0.975, dof) * np.sqrt(np.diag(cov))
-    ci = {"Km": (km, km), "Kv": (sol.x[0] - half[0], sol.x[0] + half[0])}
-    for k, t in enumerate(labels):
-        ci[f"Kt[{t}]"] = (sol.x[1 + k] - half[1 + k], sol.x[1 + k] + half[1 + k])
-    return ProfileFit(
-        Km=float(km),
-        Kv=float(sol.x[0]),
-        Kt={t: float(sol.x[1 + k]) for k, t in enumerate(labels)},
-        rmse_w=float(np.sqrt(np.mean(sol.fun**2))),
-        confidence_intervals={k: (float(a), float(b)) for k, (a, b) in ci.items()},
-    )
-
-
 # --------------------------------------------------------------------------- queue study
 
 
@@ -375,7 +325,7 @@ def run_reproduction(
     -------
     Reproduction
     """
-    from ..identification import IdentificationError, identify_parameters
+    from ..identification import identify_with_fallback
     from .simulation import true_kt
 
     trials = simulate_campaign(
@@ -385,38 +335,16 @@ def run_reproduction(
     v_mean = [r.mean_speed_mps for r in results]
     p_mean = [r.electrical_w for r in results]
     labels = [r.terrain for r in results]
-    try:
-        fit = identify_parameters(v_mean, p_mean, labels)
-        fit_note = "Km, Kv, Kt per terrain fitted (identify_parameters)"
-    except IdentificationError as exc:
-        # Two speeds per terrain leave Km practically unidentifiable: the residual changes by
-        # hundredths of a watt along a ridge Km -> large, Kv, Kt -> small, and the optimiser
-        # crawls along it until its evaluation budget runs out. Retry once from the profile
-        # fit at the Table 5.1 Km; if that fails too, fix Km there and fit Kv and Kt per
-        # terrain, and report the ridge (profile RMSE at Km and at 10 Km).
-        profile = _profile_fit(v_mean, p_mean, labels, TABLE_FIT_KM)
-        start = {
-            "Km": profile.Km,
-            "Kv": profile.Kv,
-            "Kt": {t: profile.Kt[t] for t in profile.Kt},
-        }
-        try:
-            fit = identify_parameters(v_mean, p_mean, labels, initial=start)
-            fit_note = (
-                f"Km, Kv, Kt per terrain fitted (identify_parameters, started from the profile "
-                f"fit at Km = {TABLE_FIT_KM} W/N^2 after the default starts failed: {exc})"
-            )
-        except IdentificationError as exc2:
-            far = _profile_fit(v_mean, p_mean, labels, 10.0 * TABLE_FIT_KM)
-            fit = profile
-            why2 = exc2.optimizer_message or str(exc2)
-            fit_note = (
-                f"full fit failed ({exc}; from the profile fit as well: {why2}): the "
-                f"cost falls monotonically along Km (profile RMSE {profile.rmse_w:.4f} W at "
-                f"Km = {TABLE_FIT_KM}, {far.rmse_w:.4f} W at Km = {10 * TABLE_FIT_KM:.4g} "
-                f"W/N^2), so Km is not identifiable from two speeds per terrain; Km fixed at "
-                f"{TABLE_FIT_KM} W/N^2 (fit of Table 5.1), Kv and Kt per terrain fitted"
-            )
+    # Two speeds per terrain leave Km practically unidentifiable: the residual changes by
+    # hundredths of a watt along a ridge Km -> large, Kv, Kt -> small, and the optimiser
+    # crawls along it until its evaluation budget runs out. identify_with_fallback then
+    # retries from the fit at the Table 5.1 Km and, if that fails too, fixes Km there, fits
+    # Kv and Kt per terrain and reports the ridge (profile RMSE at Km and at 10 Km).
+    outcome = identify_with_fallback(
+        v_mean, p_mean, labels, km_fallback=TABLE_FIT_KM, km_fallback_source="fit of Table 5.1"
+    )
+    fit = outcome.fit
+    fit_note = outcome.note or "Km, Kv, Kt per terrain fitted (identify_parameters)"
     powers = [_trial_powers(r, fit.model(r.terrain)) for r in results]
 
     conditions = [(t, s) for t in TERRAINS for s in SPEEDS_MPS]
