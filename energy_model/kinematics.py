@@ -672,7 +672,14 @@ def _velocity_queue(along: AlongTrack, Q, target_velocity_variance, reference_sp
         )
         q_rule = "reference"
     else:
-        Q, _ = auto_queue_size(s_grid, dt, target_velocity_variance, max_window=min(12, m - 1))
+        # along_track made this very estimate (degree 1, the same windows): not again
+        window = min(12, m - 1)
+        noise = along.noise
+        if noise is not None and (noise.max_window, noise.fit_degree, noise.n_samples) != (
+            min(window, m // 3), 1, m,
+        ):  # fmt: skip
+            noise = None  # an AlongTrack made otherwise: estimated here
+        Q, _ = auto_queue_size(s_grid, dt, target_velocity_variance, max_window=window, noise=noise)
         q_rule = "noise"
     return min(Q, m - 1), q_rule
 

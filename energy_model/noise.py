@@ -61,6 +61,7 @@ the MSE-optimal queue, without any noise model.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -81,29 +82,40 @@ def _positions_matrix(positions) -> np.ndarray:
     return x
 
 
+@lru_cache(maxsize=64)
 def _residual_projector(w: int, degree: int) -> np.ndarray:
     """``M_w = I - H_w``: residual projector of a least-squares polynomial of ``degree`` over
-    ``w`` equally spaced samples [-]."""
+    ``w`` equally spaced samples [-] (computed once per ``(w, degree)``; read-only)."""
     u = (np.arange(w, dtype=float) - (w - 1) / 2.0) / w
     X = np.vander(u, degree + 1, increasing=True)
-    return np.eye(w) - X @ np.linalg.pinv(X)
+    M = np.eye(w) - X @ np.linalg.pinv(X)
+    M.flags.writeable = False
+    return M
+
+
+def _window_rss_rows(x: np.ndarray, w: int, degree: int = 1) -> np.ndarray:
+    """Residual sum of squares of the least-squares polynomial fit of ``degree`` (a straight
+    line by default) over every window of ``w`` samples, shape ``(n - w + 1, d)``: row ``i``
+    is the window starting at sample ``i`` [m^2]. The windows of a contiguous slice
+    ``x[a:b]`` are rows ``a .. b - w`` of the same array."""
+    win = np.lib.stride_tricks.sliding_window_view(x, w, axis=0)  # (n-w+1, d, w)
+    if degree == 1:
+        t = np.arange(w, dtype=float) - (w - 1) / 2.0
+        c = win - win.mean(axis=-1, keepdims=True)
+        sxx = float(t @ t)
+        return np.einsum("...i,...i->...", c, c) - (c @ t) ** 2 / sxx
+    r = win @ _residual_projector(w, degree)
+    return np.einsum("...i,...i->...", r, win)
 
 
 def _window_rss(x: np.ndarray, w: int, degree: int = 1) -> float:
     """Mean residual sum of squares of least-squares polynomial fits of ``degree`` (a straight
     line by default) over all windows of ``w`` samples, averaged over windows and columns
     [m^2]."""
-    win = np.lib.stride_tricks.sliding_window_view(x, w, axis=0)  # (n-w+1, d, w)
-    if degree == 1:
-        t = np.arange(w, dtype=float) - (w - 1) / 2.0
-        c = win - win.mean(axis=-1, keepdims=True)
-        sxx = float(t @ t)
-        rss = np.einsum("...i,...i->...", c, c) - (c @ t) ** 2 / sxx
-        return float(rss.mean())
-    r = win @ _residual_projector(w, degree)
-    return float(np.einsum("...i,...i->...", r, win).mean())
+    return float(_window_rss_rows(x, w, degree).mean())
 
 
+@lru_cache(maxsize=64)
 def _rw_residual_trace(w: int, degree: int = 1) -> float:
     """``tr(M_w C_w)``: expected RSS of a polynomial fit (a line by default) to a unit random
     walk over ``w`` samples."""
@@ -211,12 +223,12 @@ class PositionNoise:
         return float(np.sqrt(self.velocity_variance(1) * self.dt_s**2 / 2.0))
 
 
-def _fit_parts(x: np.ndarray, ws: np.ndarray, design: np.ndarray, degree: int = 1):
-    """Non-negative least squares of the mean window RSS on the white and random-walk terms;
-    returns ``(sigma_w^2, q dt)`` (``q dt = 0`` when ``design`` has one column)."""
+def _fit_parts(rss: np.ndarray, design: np.ndarray):
+    """Non-negative least squares of the mean window RSS (one per window length, [m^2]) on
+    the white and random-walk terms; returns ``(sigma_w^2, q dt)`` (``q dt = 0`` when
+    ``design`` has one column)."""
     from scipy.optimize import nnls
 
-    rss = np.array([_window_rss(x, int(w), degree) for w in ws])
     # relative weighting: each window's equation scaled by its white-noise term
     scale = 1.0 / design[:, 0]
     coef, _ = nnls(design * scale[:, None], rss * scale)
@@ -273,7 +285,11 @@ def estimate_position_noise(
         )
     ws = np.arange(degree + 2, wmax + 1)
     design = np.column_stack([ws - degree - 1.0, [_rw_residual_trace(int(w), degree) for w in ws]])
-    var_white, step_var = _fit_parts(x, ws, design, degree)
+    # Every window's RSS once, on the whole trace: a block's windows are a slice of its rows.
+    widths = ws.tolist()
+    rows = [_window_rss_rows(x, w, degree) for w in widths]
+    rss = np.array([float(r.mean()) for r in rows])
+    var_white, step_var = _fit_parts(rss, design)
     # Significance of the slow part: spread of the estimate over contiguous blocks. Under a
     # strong white part a small random-walk rate is not resolved, and a spurious one would
     # dominate the predicted variance of long queues; below 3 standard errors it is set to 0
@@ -283,13 +299,17 @@ def estimate_position_noise(
     step_se = float("nan")
     if n_blocks >= 4:
         size = n // n_blocks
-        blocks = [
-            _fit_parts(x[k * size : (k + 1) * size], ws, design, degree)[1] for k in range(n_blocks)
-        ]
+        blocks = []
+        for k in range(n_blocks):
+            a = k * size  # windows of x[a : a + size]: rows a .. a + size - w
+            block_rss = [
+                float(r[a : a + size - w + 1].mean()) for r, w in zip(rows, widths, strict=True)
+            ]
+            blocks.append(_fit_parts(np.array(block_rss), design)[1])
         step_se = float(np.std(blocks, ddof=1) / np.sqrt(n_blocks))
         if step_var < 3.0 * step_se:
             step_var = 0.0
-            var_white = _fit_parts(x, ws, design[:, :1], degree)[0]
+            var_white = _fit_parts(rss, design[:, :1])[0]
     t = np.arange(n, dtype=float)
     tc = t - t.mean()
     xc = x - x.mean(axis=0)
@@ -508,6 +528,7 @@ def auto_queue_size(
     reference: str = "centre",
     max_queue: int | None = None,
     noise_degree: int | None = None,
+    noise: PositionNoise | None = None,
 ):
     """Choose the queue size from the trace itself (Algorithm 1, generalised).
 
@@ -547,6 +568,10 @@ def auto_queue_size(
         Degree of the local fits of the noise estimate (:func:`estimate_position_noise`);
         default 1 for "variance" (straight lines) and 3 for "mse" (cubics: the motion's
         acceleration and jerk over a window would otherwise be counted as noise).
+    noise : PositionNoise, optional
+        The estimate :func:`estimate_position_noise` gives for ``positions``, ``dt``,
+        ``max_window`` and this degree, when the caller already has it (it is then not
+        estimated again; its ``max_window``, ``fit_degree`` and ``n_samples`` must match).
 
     Returns
     -------
@@ -566,7 +591,16 @@ def auto_queue_size(
     if reference not in ("centre", "newest"):
         raise ValueError(f"reference must be 'centre' or 'newest', got {reference!r}")
     degree = (1 if criterion == "variance" else 3) if noise_degree is None else noise_degree
-    noise = estimate_position_noise(positions, dt, max_window=max_window, degree=degree)
+    if noise is None:
+        noise = estimate_position_noise(positions, dt, max_window=max_window, degree=degree)
+    else:
+        n_pos = _positions_matrix(positions).shape[0]
+        expected = (min(max_window, n_pos // 3), degree, n_pos)
+        if (noise.max_window, noise.fit_degree, noise.n_samples) != expected:
+            raise ValueError(
+                "noise: estimate made with max_window, degree, samples "
+                f"{(noise.max_window, noise.fit_degree, noise.n_samples)}; expected {expected}"
+            )
     n = noise.n_samples
     if criterion == "mse":
         limit = n - 2
