@@ -401,6 +401,13 @@ class CalibrationRequest(_Request):
     ``speed_mps`` channel (``speed_source="speed"``, the on-board speed: no errors in
     variables); ``vehicle.mass_kg`` is then required (mass is not identifiable apart from the
     drivetrain efficiency) and ``terrain`` labels the one ``Kt``.
+
+    With trials, ``fallback_Km`` [W/N^2] is the copper-loss coefficient to fall back on when
+    the trials do not identify ``Km`` (few distinct speeds per terrain): the full fit is
+    restarted from the fit at that ``Km``, and if it fails again ``Km`` is held fixed there
+    and ``Kv``, ``Kt`` fitted (:func:`energy_model.identification.identify_with_fallback`;
+    the answer's ``note`` says which, ``fixed`` holds a fixed ``Km``). There is no default:
+    without it such trials answer 422 at ``fallback_Km``.
     """
 
     model_config = ConfigDict(
@@ -432,6 +439,14 @@ class CalibrationRequest(_Request):
         description='With series: speed and acceleration from the positions ("gnss") or from '
         "every series' speed_mps channel (\"speed\", the vehicle's own speed)",
     )
+    fallback_Km: float | None = Field(
+        None,
+        ge=0,
+        le=1e3,
+        allow_inf_nan=False,
+        description="With trials: copper-loss coefficient to fall back on when the trials do "
+        "not identify Km; the fit restarts from it, else holds Km fixed at it [W/N^2]",
+    )
     store_as: DocId | None = Field(None, description="Store the result as this vehicle id")
     vehicle: VehicleBase | None = Field(
         None,
@@ -446,6 +461,8 @@ class CalibrationRequest(_Request):
         if self.series is not None:
             if self.vehicle is None:
                 raise ValueError("series needs vehicle (at least mass_kg)")
+            if self.fallback_Km is not None:
+                raise ValueError("fallback_Km applies to trials; series fit Km with the rest")
             for i, tr in enumerate(self.series):
                 if tr.power_w is None:
                     raise ValueError(f"series[{i}] has no power_w: the fit needs measured power")

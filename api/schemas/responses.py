@@ -247,7 +247,9 @@ class CalibrationResponse(BaseModel):
         None, description="Series: 95 % intervals [low, high] keyed as parameters"
     )
     fixed: dict[str, float | None] | None = Field(
-        None, description="Series: parameters held fixed (mass_kg always)"
+        None,
+        description="Parameters held fixed: with series mass_kg always; with trials "
+        '{"Km": value} when Km was held at fallback_Km (its interval [Km, Km]), else null',
     )
     correlation: dict[str, dict[str, float | None]] | None = Field(
         None, description="Series: correlation of the fitted parameters' estimates [-]"
@@ -272,6 +274,12 @@ class CalibrationResponse(BaseModel):
         None,
         description='Series with speed_source "speed": on-board per GNSS distance of the '
         "drives, the speed_scale to estimate with from positions [-]",
+    )
+    note: str | None = Field(
+        None,
+        description="Trials: what was done when the plain fit failed (restarted from "
+        "fallback_Km, or Km fixed there, and why); null when the plain fit succeeded and "
+        "with series",
     )
     vehicle: Vehicle | None = Field(None, description="The calibrated vehicle, if a base was given")
     vehicle_id: str | None = Field(None, description="Id it was stored as (store_as)")
