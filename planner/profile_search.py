@@ -54,6 +54,8 @@ import heapq
 import math
 from bisect import bisect_right
 
+from . import budget
+
 __all__ = ["ProfileSearch", "MAX_PROFILE_LABELS"]
 
 MAX_PROFILE_LABELS = 2_000_000
@@ -61,9 +63,15 @@ _INF = math.inf
 
 
 class _Charger:
-    """Fast scalar power and ``phi`` of one :class:`~planner.energy.ChargeCurve`."""
+    """Fast scalar power and ``phi`` of one :class:`~planner.energy.ChargeCurve`.
 
-    __slots__ = ("constant", "rate", "s", "p", "phi_at", "slope", "inv", "n")
+    ``cid`` names the curve (chargers with equal curves share it) and ``monotone`` says the
+    power is non-increasing in SoC, as the query model requires: then, for two pieces of the
+    same curve, ``phi(y + off_b) - phi(y + off_a)`` is monotone in ``y`` (its derivative
+    ``3600/P(y + off_b) - 3600/P(y + off_a)`` keeps the sign of ``off_b - off_a``).
+    """
+
+    __slots__ = ("constant", "rate", "s", "p", "phi_at", "slope", "inv", "n", "cid", "monotone")
 
     def __init__(self, cc):
         self.constant = cc.constant
@@ -86,6 +94,12 @@ class _Charger:
             ]
             self.inv = [3600.0 / x for x in self.p]
         self.n = len(self.s)
+        self.monotone = all(b <= a for a, b in zip(self.p, self.p[1:], strict=False))
+        self.cid = -1
+
+    def key(self):
+        """What makes two chargers' curves equal (power per SoC)."""
+        return (self.constant, self.rate, tuple(self.s), tuple(self.p))
 
     def power(self, x):
         if self.constant:
@@ -115,9 +129,20 @@ class _Charger:
         return self.phi_at[k] + 3600.0 * math.log1p(b * dx / pa) / b
 
 
+def _charger_tables(chargers):
+    """Per node: the :class:`_Charger` (or None) and its ``phi``; equal curves share a ``cid``
+    (only for non-increasing powers, for which the monotone-difference shortcut holds)."""
+    ch = [None if c is None else _Charger(c) for c in chargers]
+    ids = {}
+    for c in ch:
+        if c is not None and c.monotone:
+            c.cid = ids.setdefault(c.key(), len(ids))
+    return ch, [None if c is None else c.phi for c in ch]
+
+
 # A piece: (ya, yb, const, c, off, xs, born): T(y) = const + phi_c(y + off) on [ya, yb]; c = -1
 # a point (T = const); ``born`` the label whose charge created it, ``xs`` that charge's start
-# SoC. A function: (lo, hi, pieces) with pieces sorted and adjacent.
+# SoC. A function: (lo, hi, pieces, T(lo), T(hi)) with pieces sorted and adjacent.
 
 
 class ProfileSearch:
@@ -153,18 +178,20 @@ class ProfileSearch:
         cache = net.cache()
         hit = cache.get(key)
         if hit is None or hit[0] is not energy_wh or hit[1] is not time_s or hit[2] is not chargers:
+            ch, phis = _charger_tables(chargers)
             tables = (
                 energy_wh.tolist(),
                 time_s.tolist(),
                 net.out_indptr.tolist(),
                 net.out_edges.tolist(),
                 net.edge_target.tolist(),
-                [None if c is None else _Charger(c) for c in chargers],
+                ch,
+                phis,
             )
             hit = (energy_wh, time_s, chargers, tables)
             if len(cache) < 10_000:
                 cache[key] = hit
-        self.e, self.tau, self.out_indptr, self.out_edges, self.target, self.ch = hit[3]
+        self.e, self.tau, self.out_indptr, self.out_edges, self.target, self.ch, self.phis = hit[3]
         C = battery.capacity_wh
         self.C = C
         self.cap = battery.soc_max * C
@@ -185,17 +212,17 @@ class ProfileSearch:
         c = pc[3]
         if c < 0:
             return pc[2]
-        return pc[2] + self.ch[c].phi(y + pc[4])
+        return pc[2] + self.phis[c](y + pc[4])
 
     def _eval(self, f, y):
-        lo, hi, pieces = f
-        if len(pieces) == 1:
-            return self._val(pieces[0], y)
-        # pieces are few: linear scan from the end is fine
-        for pc in pieces:
+        # pieces are few: a linear scan
+        for pc in f[2]:
             if y <= pc[1]:
-                return self._val(pc, y)
-        return self._val(pieces[-1], y)
+                break
+        c = pc[3]
+        if c < 0:
+            return pc[2]
+        return pc[2] + self.phis[c](y + pc[4])
 
     def _piece_at(self, f, y):
         for pc in f[2]:
@@ -207,11 +234,21 @@ class ProfileSearch:
         """Points of ``[a, b]`` (the ends included, sorted) between which
         ``P_c1(y + off1) - P_c2(y + off2)`` keeps its sign (or is zero): the difference of the
         two ``phi`` is monotone between them. The powers are linear between breakpoints, so
-        a sign change is a breakpoint or the root of a linear function."""
+        a sign change is a breakpoint or the root of a linear function; two pieces of one
+        non-increasing curve differ monotonically throughout (:class:`_Charger`)."""
         ch1 = self.ch[c1] if c1 >= 0 else None
         ch2 = self.ch[c2] if c2 >= 0 else None
-        if ch1 is None or ch2 is None or (ch1.constant and ch2.constant):
+        if ch1 is None or ch2 is None or (ch1.cid >= 0 and ch1.cid == ch2.cid):
             return [a, b]
+        if ch1.constant and ch2.constant:
+            return [a, b]
+        # non-increasing powers: if one power stays above the other over [a, b], the
+        # difference keeps its sign (four evaluations instead of a scan of the breakpoints)
+        if ch1.monotone and ch2.monotone:
+            p1a, p1b = ch1.power(a + off1), ch1.power(b + off1)
+            p2a, p2b = ch2.power(a + off2), ch2.power(b + off2)
+            if p1b >= p2a or p2b >= p1a:
+                return [a, b]
         pts = [a, b]
         for chx, off in ((ch1, off1), (ch2, off2)):
             if not chx.constant:
@@ -239,34 +276,55 @@ class ProfileSearch:
     def drive(self, f, k):
         """The function after edge ``k``, or None when the reserve cannot be held."""
         e, tau = self.e[k], self.tau[k]
-        lo, hi, pieces = f
+        lo, hi, pieces, t_lo, t_hi = f
         nlo, nhi = lo - e, hi - e
         cap, smin = self.cap, self.smin
         if nhi < smin:
             return None
         if nlo >= cap:
-            t = self._eval(f, lo) + tau
-            return (cap, cap, [(cap, cap, t, -1, 0.0, 0.0, -1)])
-        out = []
-        for ya, yb, const, c, off, xs, born in pieces:
+            t = t_lo + tau
+            return (cap, cap, [(cap, cap, t, -1, 0.0, 0.0, -1)], t, t)
+        if len(pieces) == 1:
+            ya, yb, const, c, off, xs, born = pieces[0]
             a, b = ya - e, yb - e
             if b < smin or a > cap:
-                continue
-            out.append((max(a, smin), min(b, cap), const + tau, c, off + e, xs, born))
-        if not out:
-            return None
-        nlo = max(nlo, smin)
-        nhi = min(nhi, cap)
-        return (nlo, nhi, out)
+                return None
+            out = [(max(a, smin), min(b, cap), const + tau, c, off + e, xs, born)]
+        else:
+            out = []
+            for ya, yb, const, c, off, xs, born in pieces:
+                a, b = ya - e, yb - e
+                if b < smin or a > cap:
+                    continue
+                out.append((max(a, smin), min(b, cap), const + tau, c, off + e, xs, born))
+            if not out:
+                return None
+        g_lo = nlo if nlo >= smin else smin
+        g_hi = nhi if nhi <= cap else cap
+        # the shifted ends keep their values; a clipped end is evaluated
+        if nlo >= smin:
+            g_tlo = t_lo + tau
+        else:
+            pc = out[0]
+            g_tlo = pc[2] if pc[3] < 0 else pc[2] + self.phis[pc[3]](g_lo + pc[4])
+        if nhi <= cap:
+            g_thi = t_hi + tau
+        else:
+            pc = out[-1]
+            g_thi = pc[2] if pc[3] < 0 else pc[2] + self.phis[pc[3]](g_hi + pc[4])
+        return (g_lo, g_hi, out, g_tlo, g_thi)
 
     def charge(self, f, v, label_id):
         """The function after the charger at node ``v`` (exact merge)."""
-        lo, hi, pieces = f
+        lo, hi, pieces, t_lo, t_hi = f
         cap = self.cap
         if hi >= cap - self.ytol:
             return f
         c2 = v
         ch2 = self.ch[c2]
+        phi2 = self.phis[c2]
+        cid2 = ch2.cid
+        phis, chs = self.phis, self.ch
         out = []
         # running minimum of h = T - phi_c2 over monotone intervals
         tracking = True
@@ -278,9 +336,14 @@ class ProfileSearch:
             ya, yb, const, c, off = pc[0], pc[1], pc[2], pc[3], pc[4]
             if c < 0:
                 pts = [ya]
+                hv = [const - phi2(ya)]
             else:
-                pts = self._cross(c, off, c2, 0.0, ya, yb)
-            hv = [self._val(pc, y) - ch2.phi(y) for y in pts]
+                if cid2 >= 0 and chs[c].cid == cid2:
+                    pts = [ya, yb]
+                else:
+                    pts = self._cross(c, off, c2, 0.0, ya, yb)
+                phic = phis[c]
+                hv = [const + phic(y + off) - phi2(y) for y in pts]
             if first:
                 m, xm, first = hv[0], pts[0], False
                 tracking = True
@@ -302,7 +365,7 @@ class ProfileSearch:
                         continue
                     # h falls below m inside [pts[i-1], pts[i]] (monotone there): the
                     # crossing h(z) = m by regula falsi (Illinois), to the SoC tolerance
-                    z = self._crossing(pc, ch2, m, pts[i - 1], pts[i], hv[i - 1] - m, h1 - m)
+                    z = self._crossing(pc, phi2, m, pts[i - 1], pts[i], hv[i - 1] - m, h1 - m)
                     out.append((flat_from, z, m, c2, 0.0, xm, label_id))
                     tracking = True
                     track_from = z
@@ -314,16 +377,18 @@ class ProfileSearch:
         # beyond hi: charge here from the running minimum
         if tracking:
             flat_from = hi
-            m = self._eval(f, hi) - ch2.phi(hi)
+            m = t_hi - phi2(hi)
             xm = hi
         out.append((flat_from, cap, m, c2, 0.0, xm, label_id))
         # drop degenerate pieces (keep at least the last)
-        clean = [pc for pc in out if pc[1] > pc[0] + self.ytol]
+        ytol = self.ytol
+        clean = [pc for pc in out if pc[1] > pc[0] + ytol]
         if not clean:
             clean = [out[-1]]
-        return (lo, cap, clean)
+        g = (lo, cap, clean, 0.0, 0.0)
+        return (lo, cap, clean, self._eval(g, lo), self._eval(g, cap))
 
-    def _crossing(self, pc, ch2, m, a, b, fa, fb):
+    def _crossing(self, pc, phi2, m, a, b, fa, fb):
         """``z`` in ``[a, b]`` with ``T_pc(z) - phi_2(z) = m``, given ``fa > 0 >= fb`` (the
         values less ``m`` at the ends; monotone in between)."""
         side = 0
@@ -333,7 +398,7 @@ class ProfileSearch:
             z = b - fb * (b - a) / (fb - fa) if fb != fa else 0.5 * (a + b)
             if not a < z < b:
                 z = 0.5 * (a + b)
-            fz = self._val(pc, z) - ch2.phi(z) - m
+            fz = self._val(pc, z) - phi2(z) - m
             if fz > 0.0:
                 a, fa = z, fz
                 if side == -1:
@@ -350,38 +415,47 @@ class ProfileSearch:
 
     def dominates(self, fa, fb):
         """``fa`` reaches every (time, SoC) of ``fb`` no later and with no less SoC."""
-        lo_a, hi_a, pa = fa
-        lo_b, hi_b, pb = fb
+        lo_a, hi_a, pa, tlo_a, thi_a = fa
+        lo_b, hi_b, pb, tlo_b, thi_b = fb
         tt = 1e-9
         if hi_a < hi_b - self.ytol:
             return False
-        ta = self._eval(fa, max(lo_a, lo_b))
-        if ta > self._eval(fb, lo_b) + tt:
+        if lo_a >= lo_b:
+            start, ta = lo_a, tlo_a
+        else:
+            start, ta = lo_b, self._eval(fa, lo_b)
+        if ta > tlo_b + tt:
             return False
-        start = max(lo_a, lo_b)
         if start >= hi_b:
             return True
         # quick decisions at the ends of b's range, then the exact check
-        ta_top = self._eval(fa, hi_b)
-        if ta_top > self._eval(fb, hi_b) + tt:
+        ta_top = thi_a if hi_b == hi_a else self._eval(fa, hi_b)
+        if ta_top > thi_b + tt:
             return False
-        if ta_top <= self._eval(fb, start):
+        if ta_top <= (tlo_b if start == lo_b else self._eval(fb, start)):
             return True  # a holds b's top SoC before b's earliest time
         # on [start, hi_b]: T_b - T_a >= 0, checked at the points between which it is monotone
+        phis, chs = self.phis, self.ch
         for qb in pb:
             ya, yb = max(qb[0], start), qb[1]
             if yb <= ya:
                 continue
+            cb, offb, kb = qb[3], qb[4], qb[2]
             for qa in pa:
                 a, b = max(ya, qa[0]), min(yb, qa[1])
                 if b < a:
                     continue
-                if qa[3] < 0 or qb[3] < 0:
-                    pts = [a, b]
+                ca, offa, ka = qa[3], qa[4], qa[2]
+                if ca < 0 or cb < 0:
+                    pts = (a, b)
+                elif chs[ca].cid >= 0 and chs[ca].cid == chs[cb].cid:
+                    pts = (a, b)
                 else:
-                    pts = self._cross(qa[3], qa[4], qb[3], qb[4], a, b)
+                    pts = self._cross(ca, offa, cb, offb, a, b)
                 for y in pts:
-                    if self._val(qa, y) > self._val(qb, y) + tt:
+                    va = ka if ca < 0 else ka + phis[ca](y + offa)
+                    vb = kb if cb < 0 else kb + phis[cb](y + offb)
+                    if va > vb + tt:
                         return False
         return True
 
@@ -390,50 +464,73 @@ class ProfileSearch:
         """Search; returns the best destination label id or None (no feasible walk)."""
         n = len(self.ttg)
         self.F, self.parent, self.edge, self.node, self.depth = [], [], [], [], []
+        F, parent, edge_of = self.F, self.parent, self.edge
+        node_of, depth_of = self.node, self.depth
         alive = []
         at_node = [[] for _ in range(n)]
         heap = []
         best_t, best_lab = _INF, -1
+        ttg, need, kfast, chs, d = self.ttg, self.need, self.kfast, self.ch, self.d
+        dominates = self.dominates
 
-        def add(f, parent, edge, v, depth):
+        def add(f, par, edge, v, depth):
             nonlocal best_t, best_lab
-            lid = len(self.F)
             # charging keeps lo and T(lo), hence the key: prune before merging
             lo = f[0]
-            t_lo = self._eval(f, lo)
-            key = t_lo + self.ttg[v] + max(0.0, self.need[v] - lo) * self.kfast
-            if key >= best_t - 1e-9 * (1.0 + best_t) or self.ttg[v] == _INF:
+            t_lo = f[3]
+            key = t_lo + ttg[v] + max(0.0, need[v] - lo) * kfast
+            if key >= best_t - 1e-9 * (1.0 + best_t) or ttg[v] == _INF:
                 return
-            if self.ch[v] is not None:
+            lid = len(F)
+            if v == d:
+                # only T(lo) matters here, and it beats the best arrival (the key above)
+                F.append(f)
+                parent.append(par)
+                edge_of.append(edge)
+                node_of.append(v)
+                depth_of.append(depth)
+                alive.append(False)
+                self.n_labels += 1
+                best_t, best_lab = t_lo, lid
+                return
+            here = at_node[v]
+            if chs[v] is not None:
                 # a label that dominates f before the merge dominates its merge too (the
                 # labels kept here are merged already, and merging preserves dominance)
-                for j in at_node[v]:
-                    if alive[j] and self.dominates(self.F[j], f):
+                for j in here:
+                    if dominates(F[j], f):
                         return
                 f = self.charge(f, v, lid)
-            for j in at_node[v]:
-                if alive[j] and self.dominates(self.F[j], f):
+            for j in here:
+                if dominates(F[j], f):
                     return
-            for j in at_node[v]:
-                if alive[j] and self.dominates(f, self.F[j]):
+            kept = []
+            for j in here:
+                if dominates(f, F[j]):
                     alive[j] = False
-            self.F.append(f)
-            self.parent.append(parent)
-            self.edge.append(edge)
-            self.node.append(v)
-            self.depth.append(depth)
+                else:
+                    kept.append(j)
+            kept.append(lid)
+            at_node[v] = kept
+            F.append(f)
+            parent.append(par)
+            edge_of.append(edge)
+            node_of.append(v)
+            depth_of.append(depth)
             alive.append(True)
-            at_node[v] = [j for j in at_node[v] if alive[j]]
-            at_node[v].append(lid)
             self.n_labels += 1
-            if v == self.d:
-                if t_lo < best_t:
-                    best_t, best_lab = t_lo, lid
-                return
             heapq.heappush(heap, (key, lid))
 
         s0 = self.s0
-        add((s0, s0, [(s0, s0, 0.0, -1, 0.0, 0.0, -1)]), -1, -1, self.o, 0)
+        add((s0, s0, [(s0, s0, 0.0, -1, 0.0, 0.0, -1)], 0.0, 0.0), -1, -1, self.o, 0)
+        drive, e, indptr, out_edges, target = (
+            self.drive,
+            self.e,
+            self.out_indptr,
+            self.out_edges,
+            self.target,
+        )
+        smin = self.smin
         while heap:
             key, lid = heapq.heappop(heap)
             if key >= best_t - 1e-9 * (1.0 + best_t):
@@ -441,17 +538,22 @@ class ProfileSearch:
             if not alive[lid]:
                 continue
             self.n_pop += 1
+            if self.n_pop & 255 == 0:
+                budget.check()
             if self.n_labels > MAX_PROFILE_LABELS:
                 self.overflow = True
                 break
-            f = self.F[lid]
-            v = self.node[lid]
-            dep = self.depth[lid] + 1
-            for i in range(self.out_indptr[v], self.out_indptr[v + 1]):
-                k = self.out_edges[i]
-                g = self.drive(f, k)
+            f = F[lid]
+            v = node_of[lid]
+            dep = depth_of[lid] + 1
+            hi = f[1]
+            for i in range(indptr[v], indptr[v + 1]):
+                k = out_edges[i]
+                if hi - e[k] < smin:
+                    continue  # the reserve cannot be held on this edge
+                g = drive(f, k)
                 if g is not None:
-                    add(g, lid, k, self.target[k], dep)
+                    add(g, lid, k, target[k], dep)
         self.best_time_s = best_t
         return best_lab if best_lab >= 0 else None
 
