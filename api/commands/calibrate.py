@@ -1,4 +1,5 @@
-"""``evplan calibrate``: fit the extended vehicle model to the MOTIVES trips and/or lab tests."""
+"""``evplan calibrate``: fit the extended vehicle model to the MOTIVES trips and/or lab tests,
+or Eq. 3.2 to per-trial means (``--trials``, the fit of ``POST /v1/calibrations``)."""
 
 from __future__ import annotations
 
@@ -6,7 +7,7 @@ import json
 import os
 from pathlib import Path
 
-HELP = "calibrate the vehicle model on MOTIVES road trips and/or dynamometer tests"
+HELP = "calibrate the vehicle model on MOTIVES trips and/or dynamometer tests, or on trials"
 DESCRIPTION = """\
 Fit Km, Kv, Kt, the drivetrain and regeneration efficiencies and the auxiliary power of the
 extended model to measured battery power (least squares over 1 Hz samples), with 95 %
@@ -32,6 +33,19 @@ on-board or dynamometer speed, "gnss_speed_scale", ...); given to `evplan estima
 
   evplan calibrate --motives DIR --json > calibration.json
   evplan estimate trip.csv --vehicle calibration.json --motives-settings
+
+--trials FILE fits shared Km, Kv and a Kt per terrain (Eq. 3.2) to per-trial means, the
+body of POST /v1/calibrations with trials ({"trials": [{"mean_speed_mps", "mean_power_w",
+"terrain"}, ...], optional "fallback_Km" and "vehicle"; "store_as" is ignored), with the
+same fit and the same --json answer (without vehicle_id and version):
+
+  evplan calibrate --trials examples/trials.json --json
+  evplan calibrate --trials trials.json --fallback-km 0.8481
+
+When the trials do not identify Km (two speeds per terrain, as in evplan reproduce), the
+fit restarts from --fallback-km [W/N^2] (or the file's fallback_Km) and, if it fails again,
+holds Km fixed there and fits Kv and Kt: the answer's note says which. --out needs the
+file's vehicle (mass_kg, drivetrain_efficiency, ...).
 """
 
 
@@ -41,6 +55,19 @@ def add_arguments(parser) -> None:
         metavar="DIR",
         default=os.environ.get("EVPLAN_MOTIVES"),
         help="MOTIVES folder (trips/, lab/, manifest.csv); default $EVPLAN_MOTIVES",
+    )
+    parser.add_argument(
+        "--trials",
+        metavar="FILE",
+        default=None,
+        help="per-trial means as the body of POST /v1/calibrations (instead of --motives)",
+    )
+    parser.add_argument(
+        "--fallback-km",
+        type=float,
+        default=None,
+        metavar="KM",
+        help="with --trials: Km to fall back on when the trials do not identify it [W/N^2]",
     )
     parser.add_argument("--lab", action="store_true", help="use the dynamometer tests")
     parser.add_argument("--road", action="store_true", help="use the road trips (default)")
@@ -58,8 +85,12 @@ def run(args) -> int:
     from energy_model.calibration import calibrate
     from energy_model.io.motives import list_motives_trips, read_lab_tests, read_motives_trip
 
+    if args.trials is not None:
+        return _run_trials(args)
+    if args.fallback_km is not None:
+        raise ValueError("--fallback-km applies to --trials")
     if not args.motives:
-        raise ValueError("--motives DIR is required (or set EVPLAN_MOTIVES)")
+        raise ValueError("--motives DIR (or EVPLAN_MOTIVES) or --trials FILE is required")
     d = Path(args.motives)
     if not d.is_dir():
         raise ValueError(f"--motives: not a directory: {args.motives}")
@@ -105,6 +136,68 @@ def run(args) -> int:
     print("identifiability:")
     for name, text in result.identifiability.items():
         print(f"  {name}: {text}")
+    if args.out:
+        print(f"vehicle written to {args.out}")
+    return 0
+
+
+def _run_trials(args) -> int:
+    """``--trials FILE``: the trials calibration of ``POST /v1/calibrations``."""
+    from energy_model.identification import IdentificationError
+    from energy_model.vehicle import Vehicle
+
+    from ..schemas.requests import CalibrationRequest
+    from ..services.calibrations import fallback_advice, fit_trials, trials_document
+
+    if args.lab or args.road or args.trips is not None:
+        raise ValueError(
+            "--trials fits per-trial means; --lab, --road and --trips are for --motives"
+        )
+    path = Path(args.trials)
+    if not path.is_file():
+        raise ValueError(f"--trials: no such file: {args.trials}")
+    try:
+        body = json.loads(path.read_text(encoding="utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"--trials: {args.trials} is not JSON: {exc}") from None
+    if not isinstance(body, dict):
+        raise ValueError(f'--trials: {args.trials} must hold a JSON object with "trials"')
+    if args.fallback_km is not None:
+        body["fallback_Km"] = args.fallback_km
+    try:
+        req = CalibrationRequest.model_validate(body)
+    except ValueError as exc:  # pydantic's ValidationError names every bad field
+        raise ValueError(f"--trials: {args.trials}: {exc}") from None
+    if req.trials is None:
+        raise ValueError(f'--trials: {args.trials} has no "trials" (series: POST /v1/calibrations)')
+    try:
+        outcome = fit_trials(req.trials, req.fallback_Km)
+    except IdentificationError as exc:
+        if req.fallback_Km is None and exc.reason == "optimizer":
+            raise ValueError(fallback_advice(exc, "--fallback-km")) from None
+        raise
+    fit = outcome.fit
+    vehicle = None
+    if req.vehicle is not None:
+        fitted = {"Km": float(fit.Km), "Kv": float(fit.Kv), "Kt": dict(fit.Kt)}
+        vehicle = Vehicle(**{**req.vehicle.model_dump(), **fitted})
+    if args.out:
+        if vehicle is None:
+            raise ValueError('--out needs the file\'s "vehicle" (mass_kg, drivetrain_efficiency)')
+        data = vehicle.model_dump(exclude_none=True)
+        Path(args.out).write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
+    if args.json:
+        # the shape of POST /v1/calibrations with trials (api.services.calibrations)
+        doc = trials_document(fit, len(req.trials), vehicle, note=outcome.note)
+        print(json.dumps(doc, allow_nan=False))
+        return 0
+    print(f"calibrated on {len(req.trials)} trial(s); residual RMS {fit.rmse_w:.4g} W")
+    for name, value in fit.parameters.items():
+        lo, hi = fit.confidence_intervals[name]
+        fixed = "   (fixed)" if name in fit.fixed else ""
+        print(f"  {name:24s} {value:12.6g}   95 % CI [{lo:.6g}, {hi:.6g}]{fixed}")
+    if outcome.note:
+        print(f"note: {outcome.note}")
     if args.out:
         print(f"vehicle written to {args.out}")
     return 0
