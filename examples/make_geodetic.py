@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Write the geodetic example network and GNSS traversals of it (seeded, reproducible).
 
-    python examples/make_geodetic.py   # writes farm_geodetic.json and traversals.json
+    python examples/make_geodetic.py   # farm_geodetic.json, traversals.json and the fleet files
 
 ``farm_geodetic.json``: the bundled farm layout (``scenarios/examples/farm_network.json``:
 shed with a 22 kW charger, yard, gravel track loop, paddocks; same node ids, elevations,
@@ -19,6 +19,13 @@ acceleration, a first-order speed response of 3 s), with a short standstill at b
 The fixes carry the thesis simulator's positioning error
 (:func:`energy_model.studies.simulation.gauss_markov`: a time-correlated part of 1.2 m, time
 constant 120 s, plus 0.6 m of white noise, on east and north).
+
+The same drives as a small fleet's logs, for the ``evplan fleet`` examples: ``logs/`` (one
+CSV a vehicle, the file stem its id: ``tractor_1`` drove the first two, 30 minutes apart,
+``tractor_2`` the third; times in seconds of the day), ``fleet.parquet`` (the same rows as one
+Parquet table with a ``vehicle_id`` column), ``fleet.json`` (vehicle per id: ``tractor.json``,
+and ``tractor_2`` with a 400 kg heavier implement) and ``shift.jsonl`` (route queries on the
+geodetic farm for ``evplan route-batch``, one a line).
 """
 
 from __future__ import annotations
@@ -121,6 +128,49 @@ def drive(layout: dict, rng: np.random.Generator) -> dict:
     }
 
 
+def fleet_files(body: dict, vehicle: dict) -> None:
+    """``logs/``, ``fleet.parquet``, ``fleet.json`` and ``shift.jsonl`` (module docstring)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from energy_model.io.csv_trace import write_csv_trace
+    from energy_model.trace import Trace
+
+    days = {"tractor_1": [(0, 6 * 3600.0), (1, None)], "tractor_2": [(2, 7 * 3600.0)]}
+    (HERE / "logs").mkdir(exist_ok=True)
+    rows = {"vehicle_id": [], "time_s": [], "lat_deg": [], "lon_deg": []}
+    for vid, drives in days.items():
+        t, lat, lon = [], [], []
+        for k, start in drives:
+            start = t[-1] + 1800.0 if start is None else start  # logger off for 30 minutes
+            tr = body["traces"][k]
+            t += [start + x for x in tr["time_s"]]
+            lat += tr["lat_deg"]
+            lon += tr["lon_deg"]
+        write_csv_trace(Trace(t, lat, lon), HERE / "logs" / f"{vid}.csv")
+        rows["vehicle_id"] += [vid] * len(t)
+        rows["time_s"] += t
+        rows["lat_deg"] += lat
+        rows["lon_deg"] += lon
+    pq.write_table(pa.table(rows), HERE / "fleet.parquet")
+    heavier = {**vehicle, "mass_kg": vehicle["mass_kg"] + 400.0}
+    fleet = {"tractor_1": "tractor.json", "tractor_2": heavier}
+    (HERE / "fleet.json").write_text(json.dumps(fleet, indent=1) + "\n")
+    queries = [
+        ("morning", "shed", "far_paddock", "time", 0.0, 0.8),
+        ("feed_out", "home_paddock", "far_paddock", "energy", 500.0, 0.6),
+        ("top_check", "far_paddock", "top_paddock", "time", 0.0, 0.4),
+        ("home", "top_paddock", "shed", "time", 0.0, 0.3),
+    ]
+    lines = []
+    for qid, origin, destination, objective, payload, soc in queries:
+        battery = {**vehicle["battery"], "soc_initial": soc}
+        q = {"id": qid, "vehicle": vehicle, "battery": battery, "origin": origin}
+        q |= {"destination": destination, "objective": objective, "payload_kg": payload}
+        lines.append(json.dumps(q))
+    (HERE / "shift.jsonl").write_text("\n".join(lines) + "\n")
+
+
 def main() -> None:
     layout = json.loads(LAYOUT.read_text())
     net = geodetic_network(layout)
@@ -132,8 +182,10 @@ def main() -> None:
     }
     (HERE / "farm_geodetic.json").write_text(json.dumps(net, indent=1) + "\n")
     (HERE / "traversals.json").write_text(json.dumps(body, separators=(",", ":")) + "\n")
+    fleet_files(body, json.loads((HERE / "tractor.json").read_text()))
     sizes = ", ".join(str(len(t["time_s"])) for t in body["traces"])
-    print(f"wrote farm_geodetic.json ({len(net['nodes'])} nodes) and traversals.json ({sizes} s)")  # noqa: T201
+    print(f"wrote farm_geodetic.json ({len(net['nodes'])} nodes), traversals.json ({sizes} s)")  # noqa: T201
+    print("wrote logs/, fleet.parquet, fleet.json, shift.jsonl")  # noqa: T201
 
 
 if __name__ == "__main__":
