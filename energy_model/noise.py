@@ -104,8 +104,10 @@ def _window_rss_rows(x: np.ndarray, w: int, degree: int = 1) -> np.ndarray:
         c = win - win.mean(axis=-1, keepdims=True)
         sxx = float(t @ t)
         return np.einsum("...i,...i->...", c, c) - (c @ t) ** 2 / sxx
+    # x^T M x as |M x|^2 (M symmetric, idempotent): on positions of kilometres the sum of
+    # r_i x_i cancels to the RSS from terms 10^4 times larger (relative error ~1e-8).
     r = win @ _residual_projector(w, degree)
-    return np.einsum("...i,...i->...", r, win)
+    return np.einsum("...i,...i->...", r, r)
 
 
 def _window_rss(x: np.ndarray, w: int, degree: int = 1) -> float:
