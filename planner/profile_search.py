@@ -129,6 +129,35 @@ class _Charger:
         return self.phi_at[k] + 3600.0 * math.log1p(b * dx / pa) / b
 
 
+def _phi_function(c):
+    """``c.phi`` as a closure over local tables (the same arithmetic, fewer lookups)."""
+    if c.constant:
+        rate = c.rate
+
+        def phi_constant(x):
+            return x * rate
+
+        return phi_constant
+    s, p, phi_at, slope, inv = c.s, c.p, c.phi_at, c.slope, c.inv
+    s_first, s_last, inv_first, inv_last, phi_last = s[0], s[-1], inv[0], inv[-1], phi_at[-1]
+    log1p = math.log1p
+
+    def phi_curve(x):
+        if x <= s_first:
+            return x * inv_first
+        if x >= s_last:
+            return phi_last + (x - s_last) * inv_last
+        k = bisect_right(s, x) - 1
+        b = slope[k]
+        dx = x - s[k]
+        pa = p[k]
+        if b == 0.0 or abs(b) * dx < 1e-12 * pa:
+            return phi_at[k] + dx * inv[k]
+        return phi_at[k] + 3600.0 * log1p(b * dx / pa) / b
+
+    return phi_curve
+
+
 def _charger_tables(chargers):
     """Per node: the :class:`_Charger` (or None) and its ``phi``; equal curves share a ``cid``
     (only for non-increasing powers, for which the monotone-difference shortcut holds)."""
@@ -137,7 +166,7 @@ def _charger_tables(chargers):
     for c in ch:
         if c is not None and c.monotone:
             c.cid = ids.setdefault(c.key(), len(ids))
-    return ch, [None if c is None else c.phi for c in ch]
+    return ch, [None if c is None else _phi_function(c) for c in ch]
 
 
 # A piece: (ya, yb, const, c, off, xs, born): T(y) = const + phi_c(y + off) on [ya, yb]; c = -1
@@ -289,14 +318,17 @@ class ProfileSearch:
             a, b = ya - e, yb - e
             if b < smin or a > cap:
                 return None
-            out = [(max(a, smin), min(b, cap), const + tau, c, off + e, xs, born)]
+            out = [
+                (a if a > smin else smin, b if b < cap else cap, const + tau, c, off + e, xs, born)
+            ]
         else:
             out = []
             for ya, yb, const, c, off, xs, born in pieces:
                 a, b = ya - e, yb - e
                 if b < smin or a > cap:
                     continue
-                out.append((max(a, smin), min(b, cap), const + tau, c, off + e, xs, born))
+                a = a if a > smin else smin
+                out.append((a, b if b < cap else cap, const + tau, c, off + e, xs, born))
             if not out:
                 return None
         g_lo = nlo if nlo >= smin else smin
@@ -478,7 +510,8 @@ class ProfileSearch:
             # charging keeps lo and T(lo), hence the key: prune before merging
             lo = f[0]
             t_lo = f[3]
-            key = t_lo + ttg[v] + max(0.0, need[v] - lo) * kfast
+            lack = need[v] - lo
+            key = t_lo + ttg[v] + (lack * kfast if lack > 0.0 else 0.0)
             if key >= best_t - 1e-9 * (1.0 + best_t) or ttg[v] == _INF:
                 return
             lid = len(F)
@@ -523,9 +556,10 @@ class ProfileSearch:
 
         s0 = self.s0
         add((s0, s0, [(s0, s0, 0.0, -1, 0.0, 0.0, -1)], 0.0, 0.0), -1, -1, self.o, 0)
-        drive, e, indptr, out_edges, target = (
+        drive, e, tau, indptr, out_edges, target = (
             self.drive,
             self.e,
+            self.tau,
             self.out_indptr,
             self.out_edges,
             self.target,
@@ -546,14 +580,23 @@ class ProfileSearch:
             f = F[lid]
             v = node_of[lid]
             dep = depth_of[lid] + 1
-            hi = f[1]
+            lo, hi, t_lo = f[0], f[1], f[3]
             for i in range(indptr[v], indptr[v + 1]):
                 k = out_edges[i]
-                if hi - e[k] < smin:
+                ek = e[k]
+                if hi - ek < smin:
                     continue  # the reserve cannot be held on this edge
+                # a lower bound of the key of the driven label (T rises at least at the
+                # fastest charging rate where the reserve cuts it): skip what add would prune
+                w = target[k]
+                thr = best_t - 1e-9 * (1.0 + best_t) if best_t < _INF else _INF
+                lack = need[w] - (lo - ek)
+                pre = t_lo + tau[k] + ttg[w] + (lack * kfast if lack > 0.0 else 0.0)
+                if pre >= thr:
+                    continue
                 g = drive(f, k)
                 if g is not None:
-                    add(g, lid, k, target[k], dep)
+                    add(g, lid, k, w, dep)
         self.best_time_s = best_t
         return best_lab if best_lab >= 0 else None
 
