@@ -11,8 +11,11 @@ Every error has the body ``{"detail": [{"loc": [...], "msg": "...", "type": "...
 - 401: a write without the API key when one is configured;
 - 415: a body that is neither JSON nor (for estimates) multipart form data;
 - 412: ``If-Match`` / ``If-None-Match`` does not hold for a stored document;
-- 503: the database cannot be reached (a PostgreSQL server down or restarting), with
-  ``Retry-After``; the service answers again as soon as the database does.
+- 503: the database cannot be reached (a PostgreSQL server down or restarting), the worker
+  pool is full, or a computation ran past the work budget
+  (:class:`planner.errors.BudgetExceeded`, :func:`over_budget`: the message names the budget
+  and the setting), with ``Retry-After``; the service answers again as soon as the
+  database does.
 
 Library exceptions are mapped to HTTP here and nowhere else: :class:`planner.errors.PlannerError`
 (``NetworkFormatError``, ``UnknownNode``, ``UnknownTerrain``) and
@@ -36,7 +39,7 @@ from starlette.exceptions import HTTPException
 
 from energy_model.checks import format_location, parse_location
 from energy_model.vehicle import UnknownTerrainError, VehicleError
-from planner.errors import PlannerError
+from planner.errors import BudgetExceeded, PlannerError
 
 from ..schemas.responses import ErrorBody
 from .store import StoreUnavailable
@@ -54,6 +57,7 @@ __all__ = [
     "error_item",
     "errors_at",
     "numeric_failures",
+    "over_budget",
     "error_responses",
     "install_error_handlers",
 ]
@@ -137,6 +141,22 @@ class Overloaded(ApiError):
         super().__init__(msg, loc, headers={"Retry-After": str(int(retry_after_s))})
 
 
+def over_budget(budget_s: float) -> Overloaded:
+    """The 503 of a computation past the work budget, naming the budget and its setting.
+
+    Parameters
+    ----------
+    budget_s : float
+        The work budget of the request [s] (``work_budget_s``).
+    """
+    return Overloaded(
+        f"the request did not finish within the work budget of {budget_s:g} s "
+        "(work_budget_s: evplan serve --work-budget-s, EVPLAN_WORK_BUDGET_S): ask a "
+        "smaller query or raise the budget",
+        retry_after_s=int(max(1, budget_s)),
+    )
+
+
 class UnsupportedMediaType(ApiError):
     """415: a body in a format the operation does not read."""
 
@@ -217,7 +237,7 @@ def errors_at(loc: Loc, *, context: str | None = None, fields: bool = True):
     try:
         yield
     except (PlannerError, ValueError, KeyError) as exc:
-        if isinstance(exc, _numeric_types()):
+        if isinstance(exc, (BudgetExceeded, *_numeric_types())):
             raise
         item = error_item(exc, loc, fields=fields)
         if context:
@@ -294,6 +314,11 @@ async def _on_library(request: Request, exc: Exception):
     return _body([error_item(exc, ("body",))], 422)
 
 
+async def _on_budget(request: Request, exc: BudgetExceeded):
+    err = over_budget(exc.budget_s)
+    return _body(err.detail, err.status_code, err.headers)
+
+
 async def _on_store_unavailable(request: Request, exc: StoreUnavailable):
     item = {"loc": [], "msg": str(exc), "type": "database_unavailable"}
     return _body([item], 503, {"Retry-After": "1"})
@@ -304,6 +329,7 @@ def install_error_handlers(app: FastAPI) -> None:
     app.add_exception_handler(RequestValidationError, _on_request_validation)
     app.add_exception_handler(HTTPException, _on_http)
     app.add_exception_handler(PlannerError, _on_library)
+    app.add_exception_handler(BudgetExceeded, _on_budget)
     app.add_exception_handler(VehicleError, _on_library)
     app.add_exception_handler(ValidationError, _on_pydantic)
     app.add_exception_handler(ValueError, _on_library)

@@ -208,3 +208,96 @@ def test_a_stored_document_is_parsed_and_validated_in_the_pool(monkeypatch):
         release.set()
         srv.should_exit = True
         thread.join(10)
+
+
+# --------------------------------------------------------------------------------------------
+# a computation past its budget stops, and its worker is free at once
+# --------------------------------------------------------------------------------------------
+CURVED_BATTERY = {"capacity_wh": 10000.0, "soc_initial": 0.12, "soc_min": 0.10, "soc_max": 1.0}
+
+
+def curved_grid(n: int) -> tuple[dict, dict]:
+    """The benchmark grid with a curved charger on every third node (as
+    ``benchmarks/planner_curved.py``), and its vehicle: corner-to-corner time-optimal queries
+    must charge several times, a long search in the charging-function propagation."""
+    from planner.grid import grid_network
+
+    net = grid_network(n)
+    car = net.pop("vehicle")
+    chargers = []
+    for k, node in enumerate(nd["id"] for nd in net["nodes"][::3]):
+        p = (150e3, 50e3, 22e3)[k % 3]
+        chargers.append(
+            {
+                "node": node,
+                "power_w": p,
+                "curve": [[0.0, p], [0.5, p], [0.8, 0.6 * p], [1.0, 0.2 * p]],
+            }
+        )
+    net["chargers"] = chargers
+    return net, car
+
+
+def test_a_curved_search_past_its_budget_stops_and_frees_its_worker(monkeypatch):
+    import planner.budget
+
+    app = create_app(None, work_workers=1, work_queue=0, work_budget_s=120.0)
+    srv, thread, url = _serve(app)
+    net, car = curved_grid(100)
+    ids = [nd["id"] for nd in net["nodes"]]
+    long_query = {
+        "network_id": "grid",
+        "vehicle": car,
+        "battery": CURVED_BATTERY,
+        "origin": ids[0],
+        "destination": ids[-1],
+        "objective": "time",
+    }
+    try:
+        with httpx.Client(base_url=url, timeout=300) as c:
+            assert c.put("/v1/networks/grid", json=net).status_code == 201
+            assert c.put("/v1/networks/farm", json=small_network()).status_code == 201
+            assert c.put("/v1/vehicles/ute", json=vehicle()).status_code == 201
+            first = c.post("/v1/routes", json=long_query)  # loads the network into the cache
+            assert first.status_code == 200, first.text
+            assert "exact" in first.json()["reason"]
+            # the search made slower, whatever the speed of the machine and of the search: each
+            # budget check (every 256 labels) waits 50 ms before checking
+            checks = []
+            real_check = planner.budget.check
+
+            def slow_check():
+                checks.append(time.perf_counter())
+                time.sleep(0.05)
+                real_check()
+
+            monkeypatch.setattr(planner.budget, "check", slow_check)
+            t0 = time.perf_counter()
+            assert c.post("/v1/routes", json=long_query).status_code == 200
+            unbounded_s = time.perf_counter() - t0
+            # long enough to tell a stopped search from a finished one
+            assert len(checks) >= 4 and unbounded_s > 0.3
+
+            app.state.work.budget_s = 0.1
+            t0 = time.perf_counter()
+            over = c.post("/v1/routes", json=long_query)
+            answered_s = time.perf_counter() - t0
+            assert over.status_code == 503, over.text
+            (item,) = over.json()["detail"]
+            assert "work budget of 0.1 s" in item["msg"] and "--work-budget-s" in item["msg"]
+            assert item["type"] == "overloaded" and over.headers["retry-after"] == "1"
+            assert answered_s < unbounded_s
+            # the search stopped at its next budget check (every 256 labels): the worker is
+            # free within 0.1 s of the answer, well before the unbounded search would end
+            deadline = t0 + answered_s + 0.1
+            while app.state.work.pending and time.perf_counter() < deadline:
+                time.sleep(0.005)
+            assert app.state.work.pending == 0
+            assert time.perf_counter() - t0 < unbounded_s
+            cheap = c.post("/v1/routes", json=ROUTE)  # one worker, no queue: served at once
+            assert cheap.status_code == 200, cheap.text
+            assert cheap.json()["feasible"]
+            assert app.state.work.pending == 0
+    finally:
+        srv.should_exit = True
+        thread.join(10)
