@@ -18,8 +18,14 @@ share; without either, an in-memory database is used and everything is lost at e
 Every option can also be set by an environment variable (shown with each option); an option
 given here wins over the environment.
 
+Computations (route searches, estimates, calibrations, observations) run in a bounded pool
+of threads beside the event loop: --work-workers at once, --work-queue waiting, each within
+--work-budget-s seconds; past these limits a request gets 503 naming the limit, while
+/healthz and stored-document reads keep answering.
+
 examples:
   evplan serve --db evplan.sqlite
+  evplan serve --db evplan.sqlite --work-workers 4 --work-queue 32 --work-budget-s 20
   evplan serve --host 0.0.0.0 --port 8080 --db data/evplan.sqlite --api-key s3cret
 """
 
@@ -29,6 +35,9 @@ _FLAGS = {
     "api_key": "--api-key",
     "max_body_bytes": "--max-body-mb",
     "max_trace_points": "--max-trace-points",
+    "work_workers": "--work-workers",
+    "work_queue": "--work-queue",
+    "work_budget_s": "--work-budget-s",
     "host": "--host",
     "port": "--port",
     "workers": "--workers",
@@ -84,6 +93,27 @@ def add_arguments(parser) -> None:
         help=f"largest GNSS trace accepted [samples] ({_default('max_trace_points')})",
     )
     parser.add_argument(
+        "--work-workers",
+        type=int,
+        default=None,
+        help="computations (route searches, estimates, calibrations) run at once in each "
+        f"worker process [threads] ({_default('work_workers')})",
+    )
+    parser.add_argument(
+        "--work-queue",
+        type=int,
+        default=None,
+        help="computations that may wait for a computation thread; more get 503 [requests] "
+        f"({_default('work_queue')})",
+    )
+    parser.add_argument(
+        "--work-budget-s",
+        type=float,
+        default=None,
+        help="longest a computation may wait and run; longer gets 503 naming the budget [s] "
+        f"({_default('work_budget_s')})",
+    )
+    parser.add_argument(
         "--log-level",
         default=None,
         choices=list(get_args(LogLevel)),
@@ -116,6 +146,9 @@ def settings_from_args(args):
         "api_key": args.api_key,
         "workers": args.workers,
         "max_trace_points": args.max_trace_points,
+        "work_workers": args.work_workers,
+        "work_queue": args.work_queue,
+        "work_budget_s": args.work_budget_s,
         "log_level": args.log_level,
     }
     if args.max_body_mb is not None:

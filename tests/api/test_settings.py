@@ -46,9 +46,50 @@ def test_serve_flags_fill_the_same_settings(monkeypatch, tmp_path):
     assert Settings.from_environment() == s
 
 
+def test_serve_pool_flags_over_the_environment(monkeypatch):
+    monkeypatch.setenv("EVPLAN_WORK_WORKERS", "3")
+    monkeypatch.setenv("EVPLAN_WORK_QUEUE", "7")
+    monkeypatch.setenv("EVPLAN_WORK_BUDGET_S", "9.5")
+    s = serve.settings_from_args(_serve_args([]))
+    assert (s.work_workers, s.work_queue, s.work_budget_s) == (3, 7, 9.5)
+    s = serve.settings_from_args(
+        _serve_args(["--work-workers", "5", "--work-queue", "0", "--work-budget-s", "2.5"])
+    )
+    assert (s.work_workers, s.work_queue, s.work_budget_s) == (5, 0, 2.5)
+    monkeypatch.delenv("EVPLAN_WORK_WORKERS")
+    s = serve.settings_from_args(_serve_args(["--work-queue", "4"]))
+    assert s.work_workers == Settings.default("work_workers") and s.work_queue == 4
+    assert s.work_budget_s == 9.5
+    # the pool of the application is built from these settings
+    app = create_app(s)
+    work = app.state.work
+    assert (work.workers, work.queue, work.budget_s) == (s.work_workers, 4, 9.5)
+    # and the workers' environment carries them
+    env = s.to_environment()
+    assert (env["EVPLAN_WORK_QUEUE"], env["EVPLAN_WORK_BUDGET_S"]) == ("4", "9.5")
+
+
+def test_serve_help_lists_the_pool_flags_with_defaults_and_variables():
+    parser = argparse.ArgumentParser()
+    serve.add_arguments(parser)
+    text = " ".join(parser.format_help().split())
+    for flag, name in (
+        ("--work-workers", "work_workers"),
+        ("--work-queue", "work_queue"),
+        ("--work-budget-s", "work_budget_s"),
+    ):
+        assert flag in text
+        default = f"default {Settings.default(name)}; ${Settings.environment_name(name)}"
+        assert default in text, default
+
+
 @pytest.mark.parametrize(
     "argv, text",
     [
+        (["--work-workers", "0"], "--work-workers (or $EVPLAN_WORK_WORKERS)"),
+        (["--work-queue", "-1"], "--work-queue (or $EVPLAN_WORK_QUEUE)"),
+        (["--work-budget-s", "0"], "--work-budget-s (or $EVPLAN_WORK_BUDGET_S)"),
+        (["--work-budget-s", "nan"], "--work-budget-s (or $EVPLAN_WORK_BUDGET_S)"),
         (["--port", "0"], "--port (or $EVPLAN_PORT)"),
         (["--max-trace-points", "1"], "--max-trace-points"),
         (["--workers", "2"], "workers > 1 needs a database file"),
