@@ -71,7 +71,19 @@ class _Charger:
     ``3600/P(y + off_b) - 3600/P(y + off_a)`` keeps the sign of ``off_b - off_a``).
     """
 
-    __slots__ = ("constant", "rate", "s", "p", "phi_at", "slope", "inv", "n", "cid", "monotone")
+    __slots__ = (
+        "constant",
+        "rate",
+        "s",
+        "p",
+        "phi_at",
+        "slope",
+        "inv",
+        "n",
+        "cid",
+        "monotone",
+        "pw",
+    )
 
     def __init__(self, cc):
         self.constant = cc.constant
@@ -158,10 +170,36 @@ def _phi_function(c):
     return phi_curve
 
 
+def _power_function(c):
+    """``c.power`` as a closure over local tables (the same arithmetic)."""
+    if c.constant:
+        p0 = c.p[0]
+
+        def power_constant(x):
+            return p0
+
+        return power_constant
+    s, p, slope = c.s, c.p, c.slope
+    s_first, s_last, p_first, p_last = s[0], s[-1], p[0], p[-1]
+
+    def power_curve(x):
+        if x <= s_first:
+            return p_first
+        if x >= s_last:
+            return p_last
+        k = bisect_right(s, x) - 1
+        return p[k] + slope[k] * (x - s[k])
+
+    return power_curve
+
+
 def _charger_tables(chargers):
     """Per node: the :class:`_Charger` (or None) and its ``phi``; equal curves share a ``cid``
     (only for non-increasing powers, for which the monotone-difference shortcut holds)."""
     ch = [None if c is None else _Charger(c) for c in chargers]
+    for c in ch:
+        if c is not None:
+            c.pw = _power_function(c)
     ids = {}
     for c in ch:
         if c is not None and c.monotone:
@@ -216,11 +254,13 @@ class ProfileSearch:
                 net.edge_target.tolist(),
                 ch,
                 phis,
+                max((max(c.p) for c in ch if c is not None), default=0.0),
             )
             hit = (energy_wh, time_s, chargers, tables)
             if len(cache) < 10_000:
                 cache[key] = hit
-        self.e, self.tau, self.out_indptr, self.out_edges, self.target, self.ch, self.phis = hit[3]
+        self.e, self.tau, self.out_indptr, self.out_edges, self.target = hit[3][:5]
+        self.ch, self.phis, pmax = hit[3][5:]
         C = battery.capacity_wh
         self.C = C
         self.cap = battery.soc_max * C
@@ -229,7 +269,6 @@ class ProfileSearch:
         self.o, self.d = int(o), int(d)
         self.ttg = time_to_go.tolist()
         self.need = (self.smin + energy_to_go).tolist()
-        pmax = max((max(c.p) for c in self.ch if c is not None), default=0.0)
         self.kfast = 3600.0 / pmax if pmax > 0 else _INF
         self.ytol = 1e-12 * C
         self.n_labels = 0
@@ -259,24 +298,27 @@ class ProfileSearch:
                 return pc
         return f[2][-1]
 
-    def _cross(self, c1, off1, c2, off2, a, b):
+    def _cross(self, c1, off1, c2, off2, a, b, scan=False):
         """Points of ``[a, b]`` (the ends included, sorted) between which
         ``P_c1(y + off1) - P_c2(y + off2)`` keeps its sign (or is zero): the difference of the
         two ``phi`` is monotone between them. The powers are linear between breakpoints, so
         a sign change is a breakpoint or the root of a linear function; two pieces of one
-        non-increasing curve differ monotonically throughout (:class:`_Charger`)."""
+        non-increasing curve differ monotonically throughout (:class:`_Charger`). With
+        ``scan``, no such shortcut: every breakpoint where the powers are equal is kept too."""
         ch1 = self.ch[c1] if c1 >= 0 else None
         ch2 = self.ch[c2] if c2 >= 0 else None
-        if ch1 is None or ch2 is None or (ch1.cid >= 0 and ch1.cid == ch2.cid):
+        if ch1 is None or ch2 is None or (ch1.constant and ch2.constant):
             return [a, b]
-        if ch1.constant and ch2.constant:
+        if ch1.cid >= 0 and ch1.cid == ch2.cid and not scan:
             return [a, b]
         # non-increasing powers: if one power stays above the other over [a, b], the
-        # difference keeps its sign (four evaluations instead of a scan of the breakpoints)
+        # difference keeps its sign (four evaluations instead of a scan of the breakpoints);
+        # a scan is skipped only if they never meet
+        pw1, pw2 = ch1.pw, ch2.pw
         if ch1.monotone and ch2.monotone:
-            p1a, p1b = ch1.power(a + off1), ch1.power(b + off1)
-            p2a, p2b = ch2.power(a + off2), ch2.power(b + off2)
-            if p1b >= p2a or p2b >= p1a:
+            p1a, p1b = pw1(a + off1), pw1(b + off1)
+            p2a, p2b = pw2(a + off2), pw2(b + off2)
+            if p1b > p2a or p2b > p1a or (not scan and (p1b == p2a or p2b == p1a)):
                 return [a, b]
         pts = [a, b]
         for chx, off in ((ch1, off1), (ch2, off2)):
@@ -288,9 +330,9 @@ class ProfileSearch:
         pts.sort()
         out = [a]
         prev_y = a
-        prev_d = ch1.power(a + off1) - ch2.power(a + off2)
+        prev_d = pw1(a + off1) - pw2(a + off2)
         for y in pts[1:]:
-            dcur = ch1.power(y + off1) - ch2.power(y + off2)
+            dcur = pw1(y + off1) - pw2(y + off2)
             if prev_d * dcur < 0.0:
                 r = prev_y + (y - prev_y) * prev_d / (prev_d - dcur)
                 if out[-1] < r < y:
@@ -353,10 +395,8 @@ class ProfileSearch:
         if hi >= cap - self.ytol:
             return f
         c2 = v
-        ch2 = self.ch[c2]
         phi2 = self.phis[c2]
-        cid2 = ch2.cid
-        phis, chs = self.phis, self.ch
+        phis = self.phis
         out = []
         # running minimum of h = T - phi_c2 over monotone intervals
         tracking = True
@@ -370,10 +410,9 @@ class ProfileSearch:
                 pts = [ya]
                 hv = [const - phi2(ya)]
             else:
-                if cid2 >= 0 and chs[c].cid == cid2:
-                    pts = [ya, yb]
-                else:
-                    pts = self._cross(c, off, c2, 0.0, ya, yb)
+                # every point where the marginal powers change order, or are equal: where h
+                # is flat the walk keeps its earlier charge (the tie goes to charging early)
+                pts = self._cross(c, off, c2, 0.0, ya, yb, scan=True)
                 phic = phis[c]
                 hv = [const + phic(y + off) - phi2(y) for y in pts]
             if first:
@@ -478,28 +517,34 @@ class ProfileSearch:
                 if b < a:
                     continue
                 ca, offa, ka = qa[3], qa[4], qa[2]
-                if ca < 0 or cb < 0:
-                    pts = (a, b)
-                elif chs[ca].cid >= 0 and chs[ca].cid == chs[cb].cid:
-                    pts = (a, b)
-                else:
-                    pts = self._cross(ca, offa, cb, offb, a, b)
-                for y in pts:
-                    va = ka if ca < 0 else ka + phis[ca](y + offa)
-                    vb = kb if cb < 0 else kb + phis[cb](y + offb)
-                    if va > vb + tt:
+                # both ends first; both functions rise, so T_a(b) <= T_b(a) settles the pair
+                va_a = ka if ca < 0 else ka + phis[ca](a + offa)
+                vb_a = kb if cb < 0 else kb + phis[cb](a + offb)
+                if va_a > vb_a + tt:
+                    return False
+                va_b = ka if ca < 0 else ka + phis[ca](b + offa)
+                vb_b = kb if cb < 0 else kb + phis[cb](b + offb)
+                if va_b > vb_b + tt:
+                    return False
+                if va_b <= vb_a + tt or ca < 0 or cb < 0:
+                    continue
+                if chs[ca].cid >= 0 and chs[ca].cid == chs[cb].cid:
+                    continue  # one curve: T_b - T_a is monotone, its ends decide
+                pts = self._cross(ca, offa, cb, offb, a, b)
+                for i in range(1, len(pts) - 1):
+                    y = pts[i]
+                    if ka + phis[ca](y + offa) > kb + phis[cb](y + offb) + tt:
                         return False
         return True
 
     # ------------------------------------------------------------------ search
     def run(self):
         """Search; returns the best destination label id or None (no feasible walk)."""
-        n = len(self.ttg)
         self.F, self.parent, self.edge, self.node, self.depth = [], [], [], [], []
         F, parent, edge_of = self.F, self.parent, self.edge
         node_of, depth_of = self.node, self.depth
         alive = []
-        at_node = [[] for _ in range(n)]
+        at_node = {}  # node -> ids of its live labels
         heap = []
         best_t, best_lab = _INF, -1
         ttg, need, kfast, chs, d = self.ttg, self.need, self.kfast, self.ch, self.d
@@ -526,7 +571,7 @@ class ProfileSearch:
                 self.n_labels += 1
                 best_t, best_lab = t_lo, lid
                 return
-            here = at_node[v]
+            here = at_node.get(v, ())
             if chs[v] is not None:
                 # a label that dominates f before the merge dominates its merge too (the
                 # labels kept here are merged already, and merging preserves dominance)
