@@ -121,6 +121,22 @@ def series_document(result, vehicle: Vehicle | None = None) -> dict:
     }
 
 
+#: Keys of the shape that only a series calibration fills (null with trials).
+_SERIES_ONLY = (
+    "parameters",
+    "std_errors",
+    "ci95",
+    "correlation",
+    "identifiability",
+    "residual_mean_w",
+    "n_units",
+    "n_samples",
+    "source",
+    "ci_method",
+    "options",
+)
+
+
 def trials_document(
     fit, n_trials: int, vehicle: Vehicle | None = None, *, note: str | None = None
 ) -> dict:
@@ -159,6 +175,7 @@ def trials_document(
         "gnss_speed_scale": None,
         "fixed": _finite_dict(fit.fixed) if getattr(fit, "fixed", None) else None,
         "note": note,
+        **dict.fromkeys(_SERIES_ONLY),
         "vehicle": None if vehicle is None else vehicle.model_dump(),
     }
 

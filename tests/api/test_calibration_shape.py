@@ -47,5 +47,7 @@ def test_every_document_has_the_response_fields():
         [t["terrain"] for t in trials],
     )
     means = trials_document(fit, len(trials))
-    assert set(means) <= fields and {"Km", "Kv", "Kt", "trials", "method"} <= set(means)
+    # every key of the response, so that the command line prints what the HTTP API answers
+    assert set(means) == fields
+    assert means["note"] is None and means["fixed"] is None and means["parameters"] is None
     CalibrationResponse.model_validate(means)
