@@ -78,11 +78,16 @@ class TraceSource:
         The file, or the dataset (a Parquet file or a folder of them).
     vehicle_id : str
         The vehicle: the file's stem, or the dataset's ``vehicle_id`` value.
+    files : tuple of str
+        For a Parquet dataset, the files that hold this vehicle's rows (found by
+        :func:`trace_sources`), so that a task reads those and not the whole dataset; empty:
+        every file of ``path``.
     """
 
     kind: str
     path: str
     vehicle_id: str
+    files: tuple[str, ...] = ()
 
 
 def _is_trace_file(path: Path) -> bool:
@@ -132,7 +137,10 @@ def trace_sources(traces) -> list[TraceSource]:
         if path.is_dir() or (path.is_file() and path.suffix.lower() == ".parquet"):
             parquet = _parquet_files(path)
             if parquet:
-                out.extend(TraceSource("parquet", text, v) for v in _parquet_vehicle_ids(text))
+                out.extend(
+                    TraceSource("parquet", text, v, files)
+                    for v, files in _parquet_vehicle_files(text).items()
+                )
                 continue
             files = sorted(p for p in path.rglob("*") if p.is_file() and _is_trace_file(p))
         elif path.is_file():
@@ -146,10 +154,10 @@ def trace_sources(traces) -> list[TraceSource]:
     return out
 
 
-def _dataset(path: str):
+def _dataset(path: str, files: tuple[str, ...] = ()):
     import pyarrow.dataset as ds
 
-    dataset = ds.dataset(path, format="parquet")
+    dataset = ds.dataset(list(files) if files else path, format="parquet")
     missing = [c for c in PARQUET_COLUMNS if c not in dataset.schema.names]
     if missing:
         raise ValueError(
@@ -159,21 +167,30 @@ def _dataset(path: str):
     return dataset
 
 
-def _parquet_vehicle_ids(path: str) -> list[str]:
+def _parquet_vehicle_files(path: str) -> dict[str, tuple[str, ...]]:
+    """``vehicle_id -> files holding its rows`` (in the dataset's order), sorted by id."""
     import pyarrow.compute as pc
 
-    ids = pc.unique(_dataset(path).to_table(columns=["vehicle_id"])["vehicle_id"])
-    return sorted(str(v) for v in ids.to_pylist() if v is not None)
+    found: dict[str, list[str]] = {}
+    for fragment in _dataset(path).get_fragments():
+        ids = pc.unique(fragment.to_table(columns=["vehicle_id"])["vehicle_id"])
+        for v in ids.to_pylist():
+            if v is not None:
+                found.setdefault(str(v), []).append(fragment.path)
+    return {v: tuple(found[v]) for v in sorted(found)}
 
 
-def _read_parquet_vehicle(path: str, vehicle_id: str) -> Trace:
+def _read_parquet_vehicle(path: str, vehicle_id: str, files: tuple[str, ...] = ()) -> Trace:
     import pyarrow.dataset as ds
 
-    dataset = _dataset(path)
+    dataset = _dataset(path, files)
     names = dataset.schema.names
     columns = list(PARQUET_COLUMNS[1:]) + [c for c in ("elevation_m", "speed_mps") if c in names]
+    # one thread: the parallelism of a fleet is across its units of work
     table = dataset.to_table(
-        columns=columns, filter=ds.field("vehicle_id").cast("string") == str(vehicle_id)
+        columns=columns,
+        filter=ds.field("vehicle_id").cast("string") == str(vehicle_id),
+        use_threads=False,
     )
     arrays = {c: table[c].to_numpy(zero_copy_only=False).astype(float) for c in columns}
     for c, a in arrays.items():
@@ -199,7 +216,7 @@ def _read_parquet_vehicle(path: str, vehicle_id: str) -> Trace:
 def read_source(source: TraceSource) -> Trace:
     """The whole trace of one unit of work (a file through :func:`energy_model.io.read_trace`)."""
     if source.kind == "parquet":
-        return _read_parquet_vehicle(source.path, source.vehicle_id)
+        return _read_parquet_vehicle(source.path, source.vehicle_id, source.files)
     from .io import read_trace
 
     return read_trace(source.path)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import gzip
 import threading
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -232,6 +233,45 @@ def test_parquet_dataset_gives_the_trips_of_each_vehicle(parquet_root, parquet_r
         got = [r for r in rows if r["vehicle_id"] == f"truck_{i}"]
         want = [estimate_trip_energy(p, VEHICLE).energy_wh for p in split_trips(tr, 60.0)]
         np.testing.assert_allclose([r["energy_wh"] for r in got], want, rtol=1e-12)
+
+
+def test_a_parquet_unit_reads_only_the_files_of_its_vehicle(tmp_path):
+    """Per-vehicle files: each unit lists the files holding its rows, and reading those gives
+    the same trace as filtering the whole dataset."""
+    import dataclasses
+
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from energy_model.fleet import read_source
+
+    def part(vehicle, tr, sl):
+        return {
+            "vehicle_id": [vehicle] * len(tr.time_s[sl]),
+            "time_s": tr.time_s[sl],
+            "lat_deg": tr.lat_deg[sl],
+            "lon_deg": tr.lon_deg[sl],
+            "elevation_m": tr.elevation_m[sl],
+        }
+
+    a, b, c = _day(20), _day(21), _day(22)
+    half = len(a) // 2
+    pq.write_table(pa.table(part("a", a, slice(0, half))), tmp_path / "f0.parquet")
+    pq.write_table(pa.table(part("a", a, slice(half, None))), tmp_path / "f1.parquet")
+    both = {k: np.r_[v1, v2] for (k, v1), v2 in zip(
+        part("b", b, slice(None)).items(), part("c", c, slice(None)).values(), strict=True
+    )}  # fmt: skip
+    pq.write_table(pa.table(both), tmp_path / "f2.parquet")
+    sources = trace_sources(tmp_path)
+    names = {s.vehicle_id: sorted(Path(p).name for p in s.files) for s in sources}
+    assert names == {"a": ["f0.parquet", "f1.parquet"], "b": ["f2.parquet"], "c": ["f2.parquet"]}
+    for src, want in zip(sources, (a, b, c), strict=True):
+        got = read_source(src)
+        whole = read_source(dataclasses.replace(src, files=()))
+        np.testing.assert_array_equal(got.time_s, whole.time_s)
+        np.testing.assert_array_equal(got.lat_deg, whole.lat_deg)
+        np.testing.assert_array_equal(got.time_s, want.time_s)
+        np.testing.assert_array_equal(got.lon_deg, want.lon_deg)
 
 
 def test_parquet_without_positions_is_an_error_naming_the_column(tmp_path):
