@@ -239,3 +239,17 @@ def test_the_fleet_examples_run_as_written(workdir, server, scheduler, capsys, m
     stored = httpx.get(f"{server.url}/v1/networks/farm_geo/observations").json()
     assert sum(r["count"] for r in stored["records"]) == 21  # the 3 drives x 7 edges of obs.json
     assert list((workdir / "farm_results").glob("*.csv"))
+
+
+# ------------------------------------------------------------------ formats
+
+
+def test_the_network_format_example_loads():
+    import planner
+
+    (block,) = re.findall(r"```json\n(.*?)```", README.read_text(), flags=re.S)
+    net = planner.load_network(json.loads(block))
+    assert list(net.node_ids) == ["a", "b"] and len(net.edge_keys) == 1
+    # b is 500 m east of a, as the edge's length says
+    xy = [(net.graph.nodes[k]["x_m"], net.graph.nodes[k]["y_m"]) for k in ("a", "b")]
+    assert abs(abs(xy[1][0] - xy[0][0]) - 500.0) < 2.0 and abs(xy[1][1] - xy[0][1]) < 1.0
