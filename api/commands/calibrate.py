@@ -90,7 +90,7 @@ def run(args) -> int:
     if args.fallback_km is not None:
         raise ValueError("--fallback-km applies to --trials")
     if not args.motives:
-        raise ValueError("--motives DIR (or EVPLAN_MOTIVES) or --trials FILE is required")
+        raise ValueError("--motives DIR is required (or set EVPLAN_MOTIVES), or --trials FILE")
     d = Path(args.motives)
     if not d.is_dir():
         raise ValueError(f"--motives: not a directory: {args.motives}")
