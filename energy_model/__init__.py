@@ -46,6 +46,9 @@ _EXPORTS = {
     "IdentificationError": "identification",
     "IdentificationResult": "identification",
     "identify_parameters": "identification",
+    "identify_with_fallback": "identification",
+    "fit_at_fixed_km": "identification",
+    "FallbackIdentification": "identification",
     # the vehicle (one definition) and its battery
     "Vehicle": "vehicle",
     "Battery": "vehicle",
