@@ -137,15 +137,14 @@ def _evplan(command: str, capsys) -> str:
 # ------------------------------------------------------------------ Python
 
 
-def test_the_python_example_prints_what_the_readme_shows(workdir):
+def test_the_python_example_prints_what_the_readme_shows(workdir, capsys, monkeypatch):
     (code,) = _blocks("From Python", "python")
     shown = [re.split(r"\s{2,}\(", c)[0].strip() for c in re.findall(r"#\s*->\s*(.*)", code)]
     assert len(shown) == code.count("print(") == 2
-    run = subprocess.run(
-        [sys.executable, "-c", code], cwd=workdir, capture_output=True, text=True, timeout=240
-    )
-    assert run.returncode == 0, run.stderr[-2000:]
-    assert run.stdout.splitlines() == shown
+    monkeypatch.chdir(workdir)
+    capsys.readouterr()
+    exec(compile(code, "README.md (From Python)", "exec"), {"__name__": "__main__"})
+    assert capsys.readouterr().out.splitlines() == shown
 
 
 # ------------------------------------------------------------------ command line
@@ -201,12 +200,12 @@ def server(tmp_path):
 
 @pytest.fixture
 def scheduler(monkeypatch):
-    """One local cluster (2 single-threaded workers) for every command of the block, through
+    """One local cluster (one single-threaded worker) for every command of the block, through
     ``DASK_SCHEDULER_ADDRESS`` as the README offers, instead of one cluster a command."""
     from energy_model.cluster import dask_client
 
     monkeypatch.delenv("DASK_SCHEDULER_ADDRESS", raising=False)
-    with dask_client(n_workers=2) as client:
+    with dask_client(n_workers=1) as client:
         yield client.scheduler.address
 
 
@@ -230,7 +229,10 @@ def test_the_fleet_examples_run_as_written(workdir, server, scheduler, capsys, m
         for claim in claims:
             _check_claim(claim, output)
     assert sum(len(c) for _, c in commands) >= 2
-    for trips in pq.read_table(workdir / "trips.parquet").to_pylist():
+    table = pq.read_table(workdir / "trips.parquet")
+    prose = _section("Fleet scale").split("writes one row per trip:")[1].split("(a file")[0]
+    assert table.column_names == re.findall(r"`(\w+)`", prose)  # the columns the README lists
+    for trips in table.to_pylist():
         assert trips["error"] in (None, "") and trips["energy_wh"] > 0, trips
     answers = [json.loads(ln) for ln in (workdir / "answers.jsonl").read_text().splitlines()]
     queries = (ROOT / "examples" / "shift.jsonl").read_text().splitlines()
