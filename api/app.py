@@ -135,14 +135,32 @@ def create_app(settings: Settings | str | os.PathLike | None = None, **fields) -
     return app
 
 
+def _header_schemas(schema: dict) -> None:
+    """Header parameters are strings when present (a header is never JSON null): an optional
+    header's ``anyOf: [X, null]`` becomes ``X`` with the parameter's own keywords (pattern,
+    examples)."""
+    for ops in schema.get("paths", {}).values():
+        for op in ops.values():
+            for param in op.get("parameters", ()) if isinstance(op, dict) else ():
+                sub = param.get("schema", {})
+                if param.get("in") != "header" or "anyOf" not in sub:
+                    continue
+                kinds = [k for k in sub["anyOf"] if k != {"type": "null"}]
+                if len(kinds) == 1:
+                    rest = {k: v for k, v in sub.items() if k != "anyOf"}
+                    param["schema"] = {**kinds[0], **rest}
+
+
 def _document_models(app: FastAPI, models) -> None:
-    """Add models used only through ``openapi_extra`` (``$ref``) to the OpenAPI components."""
+    """Add models used only through ``openapi_extra`` (``$ref``) to the OpenAPI components,
+    and state optional headers as plain strings (:func:`_header_schemas`)."""
     base = app.openapi
 
     def openapi():
         if app.openapi_schema is not None:
             return app.openapi_schema
         schema = base()
+        _header_schemas(schema)
         comps = schema.setdefault("components", {}).setdefault("schemas", {})
         for model in models:
             extra = model.model_json_schema(ref_template="#/components/schemas/{model}")

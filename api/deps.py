@@ -6,7 +6,7 @@ import hmac
 from typing import Annotated
 
 from fastapi import Depends, Path, Request, Security
-from fastapi.security import APIKeyHeader
+from fastapi.security import APIKeyHeader, HTTPBearer
 
 from .core.config import Settings
 from .core.errors import Unauthorized
@@ -23,7 +23,16 @@ __all__ = [
     "get_settings",
 ]
 
-api_key_header = APIKeyHeader(name="X-API-Key", auto_error=False, description="API key")
+api_key_header = APIKeyHeader(
+    name="X-API-Key",
+    auto_error=False,
+    description="The service's API key (evplan serve --api-key, EVPLAN_API_KEY), needed by "
+    "every write when one is configured; or send it as Authorization: Bearer KEY",
+)
+bearer_key = HTTPBearer(
+    auto_error=False,
+    description="The API key as a bearer token (Authorization: Bearer KEY), instead of X-API-Key",
+)
 
 
 async def get_settings(request: Request) -> Settings:
@@ -61,8 +70,10 @@ async def require_api_key(
     request: Request,
     settings: SettingsDep,
     _key: str | None = Security(api_key_header),
+    _bearer=Security(bearer_key),
 ) -> None:
-    """Dependency of every write: :func:`check_api_key` (declares the key in OpenAPI)."""
+    """Dependency of every write: :func:`check_api_key` (declares the key in OpenAPI, as
+    ``X-API-Key`` or a bearer token: either one)."""
     check_api_key(request, settings)
 
 

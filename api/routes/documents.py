@@ -35,7 +35,15 @@ from ..schemas.requests import json_body
 from ..schemas.responses import Deleted
 from ..services.documents import DocumentKind, Documents
 
-__all__ = ["document_router"]
+__all__ = ["ETAGS_PATTERN", "document_router"]
+
+_TAG = r'(W/)?"[\x21\x23-\x7e\x80-\xff]*"'
+#: What ``If-Match`` and ``If-None-Match`` accept (RFC 9110 section 13.1): ``*``, or a
+#: comma-separated list of entity tags ``"3"`` / ``W/"3"`` (documented in OpenAPI; the
+#: header is parsed, and a malformed one is a 422 naming it, by
+#: :func:`api.core.conditions.parse_etags`).
+ETAGS_PATTERN = rf"^[ \t]*(\*|{_TAG}[ \t]*(,[ \t]*{_TAG}[ \t]*)*,?)[ \t]*$"
+_ETAGS = {"pattern": ETAGS_PATTERN, "examples": ['"3"']}
 
 _NOT_MODIFIED = {
     304: {"description": "Not modified: If-None-Match matched (no body)", "headers": ETAG_HEADER}
@@ -113,8 +121,10 @@ def document_router(
         request: Request,
         repository: RepositoryDep,
         doc_id: str = doc_id_path(kind.id_name),
-        if_match: str | None = Header(None, description=IF_MATCH_DOC),
-        if_none_match: str | None = Header(None, description=IF_NONE_MATCH_PUT_DOC),
+        if_match: str | None = Header(None, description=IF_MATCH_DOC, json_schema_extra=_ETAGS),
+        if_none_match: str | None = Header(
+            None, description=IF_NONE_MATCH_PUT_DOC, json_schema_extra=_ETAGS
+        ),
     ):
         raw = await request.body()
 
@@ -146,7 +156,9 @@ def document_router(
     def get_document(
         repository: RepositoryDep,
         doc_id: str = doc_id_path(kind.id_name),
-        if_none_match: str | None = Header(None, description=IF_NONE_MATCH_GET_DOC),
+        if_none_match: str | None = Header(
+            None, description=IF_NONE_MATCH_GET_DOC, json_schema_extra=_ETAGS
+        ),
     ):
         service = documents(repository)
         doc, unchanged = service.get(doc_id, if_none_match)
@@ -167,7 +179,7 @@ def document_router(
     def delete_document(
         repository: RepositoryDep,
         doc_id: str = doc_id_path(kind.id_name),
-        if_match: str | None = Header(None, description=IF_MATCH_DOC),
+        if_match: str | None = Header(None, description=IF_MATCH_DOC, json_schema_extra=_ETAGS),
     ):
         documents(repository).delete(doc_id, if_match)
         return {"id": doc_id, "deleted": True}

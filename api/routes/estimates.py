@@ -34,7 +34,12 @@ MULTIPART_SCHEMA = {
     "type": "object",
     "required": ["file"],
     "properties": {
-        "file": {"type": "string", "format": "binary", "description": "CSV, GPX or NMEA trace"},
+        "file": {
+            "type": "string",
+            "format": "binary",
+            "description": "CSV, GPX or NMEA trace, gzip-compressed too (told by the "
+            "file's content, not by a Content-Encoding header)",
+        },
         "format": {
             "type": "string",
             "enum": list(TRACE_FORMATS),
