@@ -43,7 +43,9 @@ Should the search create more than :data:`MAX_PROFILE_LABELS` labels, ``overflow
 exactness.
 
 No SoC grid, no gap bound: the least time over all walks, with any mix of constant and curved
-chargers. The chosen walk is read back (the SoC at the destination is ``lo``; each charging
+chargers. :func:`walk_charging` runs the same search on one fixed walk (a path network of its
+positions): the least-time charging amounts on that walk, used by the energy objective's
+tie-break on time. The chosen walk is read back (the SoC at the destination is ``lo``; each charging
 piece records where its charge began) and :func:`planner.search.simulate_walk` replays it, the
 source of every reported number.
 """
@@ -54,9 +56,11 @@ import heapq
 import math
 from bisect import bisect_right
 
+import numpy as np
+
 from . import budget
 
-__all__ = ["ProfileSearch", "MAX_PROFILE_LABELS"]
+__all__ = ["ProfileSearch", "MAX_PROFILE_LABELS", "walk_charging"]
 
 MAX_PROFILE_LABELS = 2_000_000
 _INF = math.inf
@@ -665,3 +669,57 @@ class ProfileSearch:
             j = p
         edges.reverse()
         return edges, stops
+
+
+class _WalkNetwork:
+    """A walk as a path network: node ``i`` is walk position ``i``, edge ``i`` runs from
+    ``i`` to ``i + 1``."""
+
+    def __init__(self, n_edges):
+        self.out_indptr = np.concatenate([np.arange(n_edges + 1), [n_edges]])
+        self.out_edges = np.arange(n_edges)
+        self.edge_target = np.arange(1, n_edges + 1)
+        self._cache = {}
+
+    def cache(self):
+        return self._cache
+
+
+def walk_charging(energy_wh, time_s, chargers, battery, edges, node_of_position):
+    """The least-time charging on one fixed walk (charging function propagation along it).
+
+    Parameters
+    ----------
+    energy_wh, time_s : numpy.ndarray
+        Per-edge energy [Wh] and time [s] of the network.
+    chargers : list
+        Per-node :class:`~planner.energy.ChargeCurve` or None.
+    battery : Battery
+    edges : sequence of int
+        Edge indices of the walk.
+    node_of_position : sequence of int
+        The node at each walk position (``len(edges) + 1`` of them).
+
+    Returns
+    -------
+    dict or None
+        Walk position -> departure SoC [Wh] of the least-time charging over every choice of
+        charging amounts on this walk (exact), or None when no choice holds the reserve or the
+        search met its label limit.
+    """
+    m = len(edges)
+    if m == 0:
+        return {}
+    idx = np.asarray(edges, dtype=np.int64)
+    e = np.asarray(energy_wh, dtype=float)[idx]
+    tau = np.asarray(time_s, dtype=float)[idx]
+    ch = [chargers[int(node_of_position[i])] for i in range(m)] + [None]
+    # lower bounds to the walk's end: its drive time and its summed energy (the cap only adds)
+    time_to_go = np.concatenate([np.cumsum(tau[::-1])[::-1], [0.0]])
+    energy_to_go = np.concatenate([np.cumsum(e[::-1])[::-1], [0.0]])
+    ps = ProfileSearch(_WalkNetwork(m), e, tau, ch, battery, 0, m, time_to_go, energy_to_go)
+    lab = ps.run()
+    if lab is None or ps.overflow:
+        return None
+    _edges, stops = ps.walk_of(lab)
+    return stops

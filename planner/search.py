@@ -55,7 +55,12 @@ stops split on a grid of ``CURVE_SPLITS`` steps of the usable window (the time t
 ``n_switch * (soc_max - soc_min) * C / CURVE_SPLITS * (3600/P_low - 3600/P_high)`` of the
 optimum, ``n_switch`` the optimum's number of consecutive curved stop pairs), and its
 ``reason`` says that. The energy objective is exact with any chargers (charging draws no
-energy; with curves only the tie-break on time is affected as above).
+energy). With curved stops, its tie-break on time is then made exact on the chosen walk: the
+least-time charging of that walk (``planner.profile_search.walk_charging``, charging function
+propagation along it) replaces the grid split whenever it draws no more energy (it could draw
+more only through cap losses), and the ``reason`` says so; the choice between different walks of
+equal energy still compares grid splits. Where the exact split would draw more energy, the grid
+split stays and the ``reason`` names the grid.
 
 Jobs
 ----
@@ -107,7 +112,7 @@ from .label_table import (
 )
 from .models import Answer, Battery, ChargingStop, Leg, Query
 from .network import Network, load_network
-from .profile_search import ProfileSearch
+from .profile_search import ProfileSearch, walk_charging
 
 __all__ = ["plan", "CURVE_SPLITS", "simulate_walk"]
 
@@ -1337,7 +1342,30 @@ def _plan_indexed(net, e, tau, chargers, battery, o, d, objective, engine):
         stops = {}
     sim = _repair_and_simulate(net, e, tau, chargers, battery, edges, stops)
     reason = f"{objective}-optimal"
-    if any(not chargers[node].constant for (_p, node, _a, _y, _dt) in sim["stops"]):
+    curved = any(not chargers[node].constant for (_p, node, _a, _y, _dt) in sim["stops"])
+    if curved and objective == "energy":
+        # the time tie-break on the chosen walk made exact: its least-time charging, kept
+        # when it draws no more energy (charging more than needed can only add cap losses)
+        split = walk_charging(e, tau, chargers, battery, edges, sim["nodes"])
+        if split is not None:
+            try:
+                alt = _repair_and_simulate(net, e, tau, chargers, battery, edges, split)
+            except PlannerError:
+                alt = None
+            tol = 1e-9 * battery.capacity_wh
+            if (
+                alt is not None
+                and alt["energy_wh"] <= sim["energy_wh"] + tol
+                and alt["drive_time_s"] + alt["charge_time_s"]
+                <= sim["drive_time_s"] + sim["charge_time_s"]
+            ):
+                return alt, (
+                    "energy-optimal (exact; the charging on the chosen walk is its least-time "
+                    "charging, exact; between walks of equal energy the time tie-break compared "
+                    f"charge splits on a 1/{CURVE_SPLITS} grid of the usable window, see "
+                    "planner.search)"
+                )
+    if curved:
         reason += (
             f" (curved chargers: charge split between consecutive curved stops chosen "
             f"on a 1/{CURVE_SPLITS} grid of the usable window, see planner.search)"
