@@ -13,8 +13,9 @@ arc is then its length [m]); arc time is the instance's travel time plus the ser
 the arc's head, as frvcpy counts it. frvcpy's charging functions are piecewise linear in time,
 i.e. piecewise constant power: the planner's curve steps down over 1e-10 of the SoC window.
 
-Per route, the planner's and frvcpy's solve times (median of ``--repeat`` solves each) are
-measured in the same run, and the planner's duration is compared with the known optimum.
+Per route, the planner's and frvcpy's solve times (median of ``--repeat`` solves each, wall
+and CPU time of the solving thread: on a shared machine the CPU time is the steadier figure)
+are measured in the same run, and the planner's duration is compared with the known optimum.
 Prints one JSON object (``--json``) or a table.
 """
 
@@ -119,13 +120,15 @@ def route_query(inst: dict, route, q_init: float) -> dict:
 
 
 def _median_time(fn, repeat):
-    times = []
+    """Median wall and CPU (this thread) time of ``repeat`` calls [s], and the last result."""
+    wall, cpu = [], []
     out = None
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        c0, t0 = time.thread_time(), time.perf_counter()
         out = fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times), out
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.thread_time() - c0)
+    return statistics.median(wall), statistics.median(cpu), out
 
 
 def main(argv=None) -> int:
@@ -158,13 +161,15 @@ def main(argv=None) -> int:
         net = planner.load_network(query["network"])
         q = {k: v for k, v in query.items() if k != "network"}
         planner.plan(q, network=net)  # per-network caches, as a service holds them
-        t_pl, ans = _median_time(lambda q=q, net=net: planner.plan(q, network=net), args.repeat)
+        t_pl, c_pl, ans = _median_time(
+            lambda q=q, net=net: planner.plan(q, network=net), args.repeat
+        )
 
         def frv(route=route):
             with redirect_stdout(io.StringIO()):
                 return solver.Solver(inst, route, q_init).solve()
 
-        t_fr, (fr_obj, _) = _median_time(frv, args.repeat)
+        t_fr, c_fr, (fr_obj, _) = _median_time(frv, args.repeat)
         rows.append(
             {
                 "route": name,
@@ -174,6 +179,8 @@ def main(argv=None) -> int:
                 "frvcpy_h": fr_obj,
                 "planner_ms": 1e3 * t_pl,
                 "frvcpy_ms": 1e3 * t_fr,
+                "planner_cpu_ms": 1e3 * c_pl,
+                "frvcpy_cpu_ms": 1e3 * c_fr,
                 "exact": bool(ans.reason and "exact" in ans.reason),
             }
         )
@@ -184,6 +191,8 @@ def main(argv=None) -> int:
     ]
     pl = [r["planner_ms"] for r in rows]
     fr = [r["frvcpy_ms"] for r in rows]
+    pl_cpu = [r["planner_cpu_ms"] for r in rows]
+    fr_cpu = [r["frvcpy_cpu_ms"] for r in rows]
     out = {
         "routes": len(rows),
         "infeasible": sum(r["planner_h"] is None for r in rows),
@@ -193,6 +202,12 @@ def main(argv=None) -> int:
         "planner_worst_ms": max(pl),
         "frvcpy_median_ms": statistics.median(fr),
         "frvcpy_worst_ms": max(fr),
+        "planner_cpu_median_ms": statistics.median(pl_cpu),
+        "planner_cpu_worst_ms": max(pl_cpu),
+        "frvcpy_cpu_median_ms": statistics.median(fr_cpu),
+        "frvcpy_cpu_worst_ms": max(fr_cpu),
+        "worst_ratio": max(pl) / max(fr),
+        "cpu_worst_ratio": max(pl_cpu) / max(fr_cpu),
         "all_exact": all(r["exact"] for r in rows),
         "per_route": rows,
     }

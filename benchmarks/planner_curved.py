@@ -7,7 +7,8 @@ curved charger on every third node (node order): rated 150, 50 or 22 kW in turn,
 SoC 0.5, then falling linearly to 60 % at 0.8 and to 20 % at 1.0. Time-optimal queries with a
 10 kWh battery at soc_initial 0.12, soc_min 0.10, soc_max 1.0 (most routes must charge, often
 more than once). Reports p50 / p95 / worst planner latency, how many answers say they are
-exact and the networkx.dijkstra_path p50 on travel time over the same graph and queries,
+exact (and how many fell back to the grid label search at the exact search's label cap)
+and the networkx.dijkstra_path p50 on travel time over the same graph and queries,
 all measured in the same run. Numba compilation is excluded (warm-up first).
 """
 
@@ -107,6 +108,8 @@ def main(argv=None) -> int:
         "with_charging": sum(1 for a in feas if a.charging_stops),
         "max_charging_stops": max((len(a.charging_stops) for a in feas), default=0),
         "exact": sum(1 for a in feas if a.reason and "exact" in a.reason),
+        # answers of the grid label search after the exact search met its label cap
+        "label_cap_fallbacks": sum(1 for a in feas if a.reason and "grid" in a.reason),
     }
     out = {
         "n": args.n,
