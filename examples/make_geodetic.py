@@ -128,8 +128,9 @@ def drive(layout: dict, rng: np.random.Generator) -> dict:
     }
 
 
-def fleet_files(body: dict, vehicle: dict) -> None:
-    """``logs/``, ``fleet.parquet``, ``fleet.json`` and ``shift.jsonl`` (module docstring)."""
+def fleet_files(body: dict, vehicle: dict, out: Path) -> None:
+    """``logs/``, ``fleet.parquet``, ``fleet.json`` and ``shift.jsonl`` (module docstring) in
+    the folder ``out``."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
@@ -137,7 +138,7 @@ def fleet_files(body: dict, vehicle: dict) -> None:
     from energy_model.trace import Trace
 
     days = {"tractor_1": [(0, 6 * 3600.0), (1, None)], "tractor_2": [(2, 7 * 3600.0)]}
-    (HERE / "logs").mkdir(exist_ok=True)
+    (out / "logs").mkdir(exist_ok=True)
     rows = {"vehicle_id": [], "time_s": [], "lat_deg": [], "lon_deg": []}
     for vid, drives in days.items():
         t, lat, lon = [], [], []
@@ -147,15 +148,15 @@ def fleet_files(body: dict, vehicle: dict) -> None:
             t += [start + x for x in tr["time_s"]]
             lat += tr["lat_deg"]
             lon += tr["lon_deg"]
-        write_csv_trace(Trace(t, lat, lon), HERE / "logs" / f"{vid}.csv")
+        write_csv_trace(Trace(t, lat, lon), out / "logs" / f"{vid}.csv")
         rows["vehicle_id"] += [vid] * len(t)
         rows["time_s"] += t
         rows["lat_deg"] += lat
         rows["lon_deg"] += lon
-    pq.write_table(pa.table(rows), HERE / "fleet.parquet")
+    pq.write_table(pa.table(rows), out / "fleet.parquet")
     heavier = {**vehicle, "mass_kg": vehicle["mass_kg"] + 400.0}
     fleet = {"tractor_1": "tractor.json", "tractor_2": heavier}
-    (HERE / "fleet.json").write_text(json.dumps(fleet, indent=1) + "\n")
+    (out / "fleet.json").write_text(json.dumps(fleet, indent=1) + "\n")
     queries = [
         ("morning", "shed", "far_paddock", "time", 0.0, 0.8),
         ("feed_out", "home_paddock", "far_paddock", "energy", 500.0, 0.6),
@@ -168,10 +169,12 @@ def fleet_files(body: dict, vehicle: dict) -> None:
         q = {"id": qid, "vehicle": vehicle, "battery": battery, "origin": origin}
         q |= {"destination": destination, "objective": objective, "payload_kg": payload}
         lines.append(json.dumps(q))
-    (HERE / "shift.jsonl").write_text("\n".join(lines) + "\n")
+    (out / "shift.jsonl").write_text("\n".join(lines) + "\n")
 
 
-def main() -> None:
+def main(out: Path = HERE) -> None:
+    """Write every file of the module docstring into the folder ``out``."""
+    out = Path(out)
     layout = json.loads(LAYOUT.read_text())
     net = geodetic_network(layout)
     rng = np.random.default_rng(SEED)
@@ -180,9 +183,9 @@ def main() -> None:
         "vehicle_id": "tractor",
         "payload_kg": PAYLOAD_KG,
     }
-    (HERE / "farm_geodetic.json").write_text(json.dumps(net, indent=1) + "\n")
-    (HERE / "traversals.json").write_text(json.dumps(body, separators=(",", ":")) + "\n")
-    fleet_files(body, json.loads((HERE / "tractor.json").read_text()))
+    (out / "farm_geodetic.json").write_text(json.dumps(net, indent=1) + "\n")
+    (out / "traversals.json").write_text(json.dumps(body, separators=(",", ":")) + "\n")
+    fleet_files(body, json.loads((HERE / "tractor.json").read_text()), out)
     sizes = ", ".join(str(len(t["time_s"])) for t in body["traces"])
     print(f"wrote farm_geodetic.json ({len(net['nodes'])} nodes), traversals.json ({sizes} s)")  # noqa: T201
     print("wrote logs/, fleet.parquet, fleet.json, shift.jsonl")  # noqa: T201

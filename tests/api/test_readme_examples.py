@@ -255,3 +255,22 @@ def test_the_network_format_example_loads():
     # b is 500 m east of a, as the edge's length says
     xy = [(net.graph.nodes[k]["x_m"], net.graph.nodes[k]["y_m"]) for k in ("a", "b")]
     assert abs(abs(xy[1][0] - xy[0][0]) - 500.0) < 2.0 and abs(xy[1][1] - xy[0][1]) < 1.0
+
+
+def test_the_shipped_example_files_are_those_their_generator_writes(tmp_path):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(
+        "make_geodetic", ROOT / "examples" / "make_geodetic.py"
+    )
+    generator = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(generator)
+    generator.main(tmp_path)
+    written = sorted(p for p in tmp_path.rglob("*") if p.is_file())
+    assert len(written) >= 7
+    for path in written:
+        shipped = ROOT / "examples" / path.relative_to(tmp_path)
+        if path.suffix == ".parquet":  # the bytes depend on the pyarrow version, not the rows
+            assert pq.read_table(path).equals(pq.read_table(shipped)), shipped.name
+        else:
+            assert path.read_bytes() == shipped.read_bytes(), shipped.name
