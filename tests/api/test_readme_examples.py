@@ -1,13 +1,16 @@
 """The README's examples beyond "Dispatch over HTTP", run as written with the files shipped
 in the repository: the ```python block, the command-line, what-if and fleet-scale shell
-blocks, and the abridged scenario file.
+blocks, the abridged scenario file and the network format.
 
 They run in a temporary directory where ``examples/`` and ``scenarios/`` are links to the
 checkout, so that what they write (``mine_results/``, ``trips.parquet``, ...) does not land
-in it. A ``# -> ...`` line after a command is what the command prints: in the Python block
-each printed line must equal it (up to the parenthesised remark), in a shell block every
-``name value`` pair must be a line of the output and every other number shown must be one of
-the output's numbers, to the digits shown.
+in it; the ``evplan`` lines run in this process (``api.cli.main`` on the same argv, which
+saves an interpreter start and the imports per line), ``curl`` in bash against a real
+``evplan serve``, the Python block through ``exec``. A ``# -> ...`` line after a command is
+what the command prints: in the Python block each printed line must equal it (up to the
+parenthesised remark), in a shell block every ``name value`` pair must be a line of the
+output and every other number shown must be one of the output's numbers, to the digits
+shown.
 
 Not run here: the Quick start (the install, ``evplan reproduce`` at about 35 s, and the test
 suite itself), "Dispatch over HTTP" (``tests/api/test_readme.py``), "PostgreSQL" (needs
@@ -216,7 +219,9 @@ def test_the_fleet_examples_run_as_written(workdir, server, scheduler, capsys, m
     headers = {"X-API-Key": "KEY"}
     # the network the Dispatch over HTTP example stored
     network = json.loads((ROOT / "examples" / "farm_geodetic.json").read_text())
-    httpx.put(f"{server.url}/v1/networks/farm_geo", json=network, headers=headers)
+    httpx.put(
+        f"{server.url}/v1/networks/farm_geo", json=network, headers=headers
+    ).raise_for_status()
     monkeypatch.setenv("DASK_SCHEDULER_ADDRESS", scheduler)
     monkeypatch.chdir(workdir)
     for command, claims in commands:
