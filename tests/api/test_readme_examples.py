@@ -279,3 +279,19 @@ def test_the_shipped_example_files_are_those_their_generator_writes(tmp_path):
             assert pq.read_table(path).equals(pq.read_table(shipped)), shipped.name
         else:
             assert path.read_bytes() == shipped.read_bytes(), shipped.name
+
+
+def test_the_commands_table_names_only_existing_options(capsys):
+    text = README.read_text()
+    table = text[text.index("## Commands") : text.index("## Examples")]
+    usages = re.findall(r"`(evplan [^`]+)`", table)
+    assert len(usages) >= 12
+    for usage in usages:
+        words = usage.split()[1:]
+        sub = [w for w in words[:2] if re.fullmatch(r"[a-z][a-z-]*", w)]
+        with pytest.raises(SystemExit) as exit_:
+            main([*sub, "--help"])
+        assert exit_.value.code == 0, usage
+        helptext = capsys.readouterr().out
+        for option in re.findall(r"--[a-z][\w-]*", usage):
+            assert re.search(rf"{option}\b", helptext), (usage, option)
