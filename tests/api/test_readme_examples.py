@@ -295,3 +295,11 @@ def test_the_commands_table_names_only_existing_options(capsys):
         helptext = capsys.readouterr().out
         for option in re.findall(r"--[a-z][\w-]*", usage):
             assert re.search(rf"{option}\b", helptext), (usage, option)
+
+
+def test_the_environment_variables_the_readme_names_are_settings():
+    from api.core.config import Settings
+
+    names = {Settings.environment_name(field) for field in Settings.model_fields}
+    named = set(re.findall(r"EVPLAN_[A-Z_]+", README.read_text())) - {"EVPLAN_SHARED"}
+    assert named and named <= names, named - names
