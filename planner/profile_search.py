@@ -36,18 +36,26 @@ charged yet is a single point). Then
   ``T(y) + charge(y)`` is at ``lo``); the search ends when no open key is below the best
   arrival ``T(lo)`` at the destination. A merge keeps ``lo`` and ``T(lo)``, hence the key,
   and a merged label that dominates an unmerged one dominates its merge (merging twice at one
-  charger changes nothing), so both tests run before a charger's merge.
+  charger changes nothing), so both tests run before a charger's merge. The work is lazy: a
+  label is queued with its key as soon as an edge is driven, and merged and compared with the
+  settled labels of its node only when it leaves the queue, so labels whose key reaches the
+  best arrival are never merged or compared; an edge is not even driven when a lower bound of
+  the key it would give (``T(lo) + tau + ...`` at ``lo - e``: ``T`` rises at least at the
+  fastest rate where the reserve cuts it) reaches the best arrival. Every function carries
+  ``T(lo)`` and ``T(hi)``, and two pieces of one curve, or of two curves whose powers do not
+  meet on the interval, are compared at the interval's ends only (their difference is
+  monotone there).
 
-Should the search create more than :data:`MAX_PROFILE_LABELS` labels, ``overflow`` is set and
+Should the search queue more than :data:`MAX_PROFILE_LABELS` labels, ``overflow`` is set and
 :func:`planner.search.plan` answers with its label search instead, without claiming
 exactness.
 
 No SoC grid, no gap bound: the least time over all walks, with any mix of constant and curved
 chargers. :func:`walk_charging` runs the same search on one fixed walk (a path network of its
 positions): the least-time charging amounts on that walk, used by the energy objective's
-tie-break on time. The chosen walk is read back (the SoC at the destination is ``lo``; each charging
-piece records where its charge began) and :func:`planner.search.simulate_walk` replays it, the
-source of every reported number.
+tie-break on time. The chosen walk is read back (the SoC at the destination is ``lo``; each
+charging piece records where its charge began) and :func:`planner.search.simulate_walk`
+replays it, the source of every reported number.
 """
 
 from __future__ import annotations
@@ -237,7 +245,8 @@ class ProfileSearch:
     Attributes
     ----------
     n_labels, n_pop : int
-        Labels created and expanded.
+        Labels settled (kept after the dominance tests, destination arrivals included) and
+        labels expanded.
     overflow : bool
         The search met :data:`MAX_PROFILE_LABELS` (no answer is then claimed exact).
     """
@@ -548,24 +557,41 @@ class ProfileSearch:
         F, parent, edge_of = self.F, self.parent, self.edge
         node_of, depth_of = self.node, self.depth
         alive = []
-        at_node = {}  # node -> ids of its live labels
+        at_node = {}  # node -> ids of its live (settled) labels
         heap = []
         best_t, best_lab = _INF, -1
         ttg, need, kfast, chs, d = self.ttg, self.need, self.kfast, self.ch, self.d
         dominates = self.dominates
-
-        def add(f, par, edge, v, depth):
-            nonlocal best_t, best_lab
-            # charging keeps lo and T(lo), hence the key: prune before merging
-            lo = f[0]
-            t_lo = f[3]
-            lack = need[v] - lo
-            key = t_lo + ttg[v] + (lack * kfast if lack > 0.0 else 0.0)
-            if key >= best_t - 1e-9 * (1.0 + best_t) or ttg[v] == _INF:
-                return
+        drive, e, tau, indptr, out_edges, target = (
+            self.drive,
+            self.e,
+            self.tau,
+            self.out_indptr,
+            self.out_edges,
+            self.target,
+        )
+        smin = self.smin
+        seq = 0  # labels queued
+        popped = 0
+        s0 = self.s0
+        f0 = (s0, s0, [(s0, s0, 0.0, -1, 0.0, 0.0, -1)], 0.0, 0.0)
+        lack = need[self.o] - s0
+        if ttg[self.o] < _INF:
+            key0 = ttg[self.o] + (lack * kfast if lack > 0.0 else 0.0)
+            heap.append((key0, 0, f0, -1, -1, self.o, 0))
+        while heap:
+            key, _s, f, par, edge, v, depth = heapq.heappop(heap)
+            if key >= best_t - 1e-9 * (1.0 + best_t):
+                break
+            popped += 1
+            if popped & 255 == 0:
+                budget.check()
+            if seq > MAX_PROFILE_LABELS:
+                self.overflow = True
+                break
             lid = len(F)
             if v == d:
-                # only T(lo) matters here, and it beats the best arrival (the key above)
+                # the first arrival popped is the least T(lo)
                 F.append(f)
                 parent.append(par)
                 edge_of.append(edge)
@@ -573,19 +599,28 @@ class ProfileSearch:
                 depth_of.append(depth)
                 alive.append(False)
                 self.n_labels += 1
-                best_t, best_lab = t_lo, lid
-                return
+                best_t, best_lab = f[3], lid
+                continue
+            # a queued label is merged and compared only now: one whose key reaches the best
+            # arrival never is
             here = at_node.get(v, ())
+            dominated = False
             if chs[v] is not None:
                 # a label that dominates f before the merge dominates its merge too (the
                 # labels kept here are merged already, and merging preserves dominance)
                 for j in here:
                     if dominates(F[j], f):
-                        return
+                        dominated = True
+                        break
+                if dominated:
+                    continue
                 f = self.charge(f, v, lid)
             for j in here:
                 if dominates(F[j], f):
-                    return
+                    dominated = True
+                    break
+            if dominated:
+                continue
             kept = []
             for j in here:
                 if dominates(f, F[j]):
@@ -601,34 +636,8 @@ class ProfileSearch:
             depth_of.append(depth)
             alive.append(True)
             self.n_labels += 1
-            heapq.heappush(heap, (key, lid))
-
-        s0 = self.s0
-        add((s0, s0, [(s0, s0, 0.0, -1, 0.0, 0.0, -1)], 0.0, 0.0), -1, -1, self.o, 0)
-        drive, e, tau, indptr, out_edges, target = (
-            self.drive,
-            self.e,
-            self.tau,
-            self.out_indptr,
-            self.out_edges,
-            self.target,
-        )
-        smin = self.smin
-        while heap:
-            key, lid = heapq.heappop(heap)
-            if key >= best_t - 1e-9 * (1.0 + best_t):
-                break
-            if not alive[lid]:
-                continue
             self.n_pop += 1
-            if self.n_pop & 255 == 0:
-                budget.check()
-            if self.n_labels > MAX_PROFILE_LABELS:
-                self.overflow = True
-                break
-            f = F[lid]
-            v = node_of[lid]
-            dep = depth_of[lid] + 1
+            dep = depth + 1
             lo, hi, t_lo = f[0], f[1], f[3]
             for i in range(indptr[v], indptr[v + 1]):
                 k = out_edges[i]
@@ -636,7 +645,7 @@ class ProfileSearch:
                 if hi - ek < smin:
                     continue  # the reserve cannot be held on this edge
                 # a lower bound of the key of the driven label (T rises at least at the
-                # fastest charging rate where the reserve cuts it): skip what add would prune
+                # fastest charging rate where the reserve cuts it): skip before driving
                 w = target[k]
                 thr = best_t - 1e-9 * (1.0 + best_t) if best_t < _INF else _INF
                 lack = need[w] - (lo - ek)
@@ -644,8 +653,14 @@ class ProfileSearch:
                 if pre >= thr:
                     continue
                 g = drive(f, k)
-                if g is not None:
-                    add(g, lid, k, w, dep)
+                if g is None:
+                    continue
+                lack = need[w] - g[0]
+                gkey = g[3] + ttg[w] + (lack * kfast if lack > 0.0 else 0.0)
+                if gkey >= thr:
+                    continue
+                seq += 1
+                heapq.heappush(heap, (gkey, seq, g, lid, k, w, dep))
         self.best_time_s = best_t
         return best_lab if best_lab >= 0 else None
 
