@@ -50,10 +50,16 @@ WORKER_ENV = {
 }
 
 
+#: Dask setting of the scheduler's active memory manager, whose default policy drops the
+#: copies of a broadcast object (a route network) down to one between batches.
+MEMORY_MANAGER = "distributed.scheduler.active-memory-manager.start"
+
+
 def worker_config() -> dict:
-    """Dask settings of the local cluster's workers (for :func:`dask.config.set`): the
-    profiler off and :data:`WORKER_ENV` set before each worker process starts."""
-    return {WORKER_PROFILE: False, PRE_SPAWN_ENVIRON: dict(WORKER_ENV)}
+    """Dask settings of the local cluster (for :func:`dask.config.set`): the workers'
+    profiler off, :data:`WORKER_ENV` set before each worker process starts, and no active
+    memory manager, so that an object broadcast to every worker stays there."""
+    return {WORKER_PROFILE: False, PRE_SPAWN_ENVIRON: dict(WORKER_ENV), MEMORY_MANAGER: False}
 
 
 def local_cluster(n_workers: int, *, silence_logs: int = 40):

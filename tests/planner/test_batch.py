@@ -115,7 +115,21 @@ def test_cluster_answers_equal_serial_with_the_network_sent_once(
     rec = _Recording(client)
     got = plan_many(queries, spec, client=rec, chunk_size=chunk_size)
     assert got == serial
-    assert rec.scatters == [("Network", {"broadcast": True})]
+    assert rec.scatters == [("Network", {"broadcast": True, "hash": False})]
+
+
+def test_a_loaded_network_is_scattered_once_for_many_batches(client, spec, queries, serial):
+    """The broadcast copy stays on the workers for the next batch on the same network and
+    client; another network is sent again."""
+    rec = _Recording(client)
+    net = load_network(spec)
+    half = len(queries) // 2
+    got = plan_many(queries[:half], net, client=rec) + plan_many(queries[half:], net, client=rec)
+    assert got == serial
+    assert len(rec.scatters) == 1
+    other = load_network(spec)
+    assert plan_many(queries[:5], other, client=rec) == serial[:5]
+    assert len(rec.scatters) == 2
 
 
 def test_answer_entry_and_empty_batch(client, spec):
