@@ -1,31 +1,36 @@
 """Fleet trip energy and batch routing on Dask: serial against one and two workers, same run.
 
-    python benchmarks/fleet.py --json [--vehicle-days 12] [--queries 2000] [--format parquet]
+    python benchmarks/fleet.py --json [--vehicle-days 100] [--queries 2000] [--format parquet]
 
 **Fleet estimate.** A synthetic fleet from the project's seeded generator
 (:func:`energy_model.studies.fleet_simulation.synthetic_vehicle_day`: full 86,400 s days at
 1 Hz, trips of 15-45 min separated by logger-off gaps, 1.5 m GNSS noise) is written as a
 Parquet dataset (one file per vehicle-day, ``vehicle_id, time_s, lat_deg, lon_deg,
 elevation_m``) or as CSV files, then estimated by :func:`energy_model.fleet.estimate_trips`
-serially in this process, and on a ``LocalCluster`` of one and of two single-threaded worker
-processes (one task per vehicle-day). Reported: vehicle-days (traces) per second, trips per
-second, samples per second, the per-trip cost (serial wall time / trips, and CPU time / trips,
-which other processes on a shared machine do not inflate), the CPU seconds of the workers
-(their overhead against the serial CPU time), the scaling
-efficiency ``t_serial / (k t_k)`` of ``k`` workers against the serial run, and the resident
-memory of each worker after its run. Every Dask run's table is checked equal to the serial
-one. Cluster start-up and the workers' first imports (a warm-up task) are not in the
-timings; start-up is reported beside them.
+serially in this process, and on the library's local cluster
+(:func:`energy_model.cluster.local_cluster`) of one and of two single-threaded worker
+processes (one task per vehicle-day, each reading its own file). The serial run gets the
+workers' one BLAS / OpenMP thread too (set before numpy is imported). Reported: vehicle-days
+(traces) per second, trips per second, samples per second, the per-trip cost (serial wall
+time / trips, and CPU time / trips, which other processes on a shared machine do not
+inflate), the CPU seconds of the workers (their overhead against the serial CPU time,
+``cpu_over_serial``), the scaling efficiency ``t_serial / (k t_k)`` of ``k`` workers against
+the serial run, the resident memory of each worker after its run, and the CPU seconds of
+this process (client and scheduler) during the run. Every Dask run's table is checked equal
+to the serial one. Cluster start-up and the workers' first imports (a warm-up task) are not
+in the timings; start-up is reported beside them. Wall-clock efficiency needs the cores to
+itself: on a machine shared with other work, compare the CPU seconds (and see
+``load_average_1min``).
 
-The issue asks for at least 100 vehicle-days; at about 5 s of estimation per vehicle-day on
-this 2-core machine that is 8 minutes per configuration, so the default is 12 vehicle-days
-(about 3 minutes in all); ``--vehicle-days 100`` runs the full size.
+The default is the issue's 100 vehicle-days (about 0.6 s of CPU per vehicle-day, a few
+minutes for the whole benchmark on 2 cores).
 
 **Route batch.** ``--queries`` route queries on the 50 x 50 benchmark grid
 (:func:`planner.grid_network`, the reference vehicle, ``grid_queries``) through
 :func:`planner.plan_many`: serial, one and two workers (the network broadcast once per
-run), checked equal, reported as queries per second and efficiency. Numba kernels are loaded
-in every worker by a warm-up batch before timing.
+cluster, by the warm-up batch, which also loads the compiled kernels in every worker), each
+run three times, the median reported as queries per second and efficiency, with the CPU
+seconds of the workers (per run) and of this process; the answers are checked equal.
 """
 
 from __future__ import annotations
@@ -41,6 +46,10 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+
+# The serial baseline on the workers' terms: one BLAS / OpenMP thread (before numpy loads).
+for _name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_name, "1")
 
 VEHICLE = {
     "Km": 2.78e-5,
@@ -83,21 +92,12 @@ def write_fleet(root: Path, vehicle_days: int, fmt: str, seed: int = 0) -> dict:
 
 
 def start_cluster(n_workers: int):
-    import dask
-    from distributed import Client, LocalCluster
+    from distributed import Client
 
-    from energy_model.cluster import WORKER_PROFILE
+    from energy_model.cluster import local_cluster
 
     t0 = time.perf_counter()
-    with dask.config.set({WORKER_PROFILE: False}):  # as energy_model.cluster.dask_client
-        cluster = LocalCluster(
-            n_workers=n_workers,
-            threads_per_worker=1,
-            processes=True,
-            host="127.0.0.1",
-            dashboard_address="127.0.0.1:0",
-            silence_logs=logging.ERROR,
-        )
+    cluster = local_cluster(n_workers, silence_logs=logging.ERROR)  # as dask_client's
     client = Client(cluster)
     client.wait_for_workers(n_workers)
     return cluster, client, time.perf_counter() - t0
@@ -141,9 +141,9 @@ def bench_fleet(root: Path, size: dict, workers: list[int]) -> dict:
         try:
             estimate_trips(sources[:k], VEHICLE, client=client)  # warm-up: imports per worker
             c0 = worker_cpu_s(client)
-            t0 = time.perf_counter()
+            t0, p0 = time.perf_counter(), time.process_time()
             rows = estimate_trips(sources, VEHICLE, client=client)
-            wall = time.perf_counter() - t0
+            wall, client_cpu = time.perf_counter() - t0, time.process_time() - p0
             cpu = worker_cpu_s(client) - c0
             if rows != serial:
                 raise SystemExit(f"{k} workers: the table differs from the serial one")
@@ -155,6 +155,8 @@ def bench_fleet(root: Path, size: dict, workers: list[int]) -> dict:
                 "worker_rss_mb": worker_rss_mb(client),
                 "cluster_start_s": round(t_start, 2),
                 "cpu_s": round(cpu, 2),
+                "cpu_over_serial": round(cpu / c_serial, 3),
+                "client_cpu_s": round(client_cpu, 2),
             }
         finally:
             client.close()
@@ -175,6 +177,22 @@ def bench_fleet(root: Path, size: dict, workers: list[int]) -> dict:
     }
 
 
+#: Each route batch runs this many times; the median time is reported (a batch is about a
+#: second, short enough for other work on the machine to skew one run).
+ROUTE_REPEATS = 3
+
+
+def _median_run(run):
+    """``(result, median wall [s], median CPU of this process [s])`` of ROUTE_REPEATS runs."""
+    walls, cpus = [], []
+    for _ in range(ROUTE_REPEATS):
+        t0, c0 = time.perf_counter(), time.process_time()
+        result = run()
+        walls.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
+    return result, sorted(walls)[ROUTE_REPEATS // 2], sorted(cpus)[ROUTE_REPEATS // 2]
+
+
 def bench_routes(n_queries: int, workers: list[int]) -> dict:
     from planner import grid_network, grid_queries, plan_many
     from planner.network import load_network
@@ -189,22 +207,22 @@ def bench_routes(n_queries: int, workers: list[int]) -> dict:
         for k, (o, d) in enumerate(pairs)
     ]  # fmt: skip
     plan_many(queries[:20], net)  # compiled kernels loaded, edge energies cached
-    t0 = time.perf_counter()
-    serial = plan_many(queries, net)
-    t_serial = time.perf_counter() - t0
-    runs = {"serial": {"wall_s": round(t_serial, 3)}}
+    serial, t_serial, c_serial = _median_run(lambda: plan_many(queries, net))
+    runs = {"serial": {"wall_s": round(t_serial, 3), "cpu_s": round(c_serial, 3)}}
     for k in workers:
         cluster, client, t_start = start_cluster(k)
         try:
             plan_many(queries[: 20 * k], net, client=client, chunk_size=20)  # warm-up
-            t0 = time.perf_counter()
-            got = plan_many(queries, net, client=client)
-            wall = time.perf_counter() - t0
+            c0 = worker_cpu_s(client)
+            got, wall, client_cpu = _median_run(lambda c=client: plan_many(queries, net, client=c))
+            cpu = (worker_cpu_s(client) - c0) / ROUTE_REPEATS
             if got != serial:
                 raise SystemExit(f"{k} workers: answers differ from the serial ones")
             runs[f"dask_{k}"] = {
                 "workers": k,
                 "wall_s": round(wall, 3),
+                "cpu_s": round(cpu, 3),
+                "client_cpu_s": round(client_cpu, 3),
                 "efficiency": round(t_serial / (k * wall), 3),
                 "speedup": round(t_serial / wall, 3),
                 "worker_rss_mb": worker_rss_mb(client),
@@ -227,7 +245,7 @@ def bench_routes(n_queries: int, workers: list[int]) -> dict:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", action="store_true", help="print one JSON object")
-    ap.add_argument("--vehicle-days", type=int, default=12, help="synthetic vehicle-days")
+    ap.add_argument("--vehicle-days", type=int, default=100, help="synthetic vehicle-days")
     ap.add_argument("--queries", type=int, default=2000, help="route queries on the 50x50 grid")
     ap.add_argument("--format", choices=("parquet", "csv"), default="parquet")
     ap.add_argument("--workers", type=int, nargs="+", default=[1, 2], help="cluster sizes")
