@@ -5,8 +5,9 @@ order of :func:`scenarios.sweep.iter_combinations` (as the serial sweep does), s
 distinct network to every worker once (``client.scatter(..., broadcast=True)``), and plans
 the queries in chunks, one task per chunk of consecutive combinations that share a network.
 The answers are then handed, in combination order, to
-:func:`scenarios.sweep.compute_scenario` in place of its own planner calls, so the table is
-built by the same code as the serial one: the rows equal the serial run's, in the same
+:func:`scenarios.sweep.compute_scenario` in place of its own planner calls, with the
+networks loaded here (each network is loaded once), so the table is built by the same code
+as the serial one: the rows equal the serial run's, in the same
 order, and a bad combination raises the same located :class:`scenarios.ScenarioError`. The
 progress bar advances as the tasks finish.
 """
@@ -23,7 +24,7 @@ from planner.search import plan
 
 from .loading import Scenario
 
-__all__ = ["cluster_plan_fn", "plan_queries", "MAX_CHUNK"]
+__all__ = ["ClusterAnswers", "cluster_plan_fn", "plan_queries", "MAX_CHUNK"]
 
 #: Largest number of combinations in one task.
 MAX_CHUNK = 128
@@ -113,10 +114,11 @@ def cluster_plan_fn(
 
     Returns
     -------
-    callable
-        ``plan_fn(query, network=...)``: the next answer (or raises the next error);
-        ``compute_scenario(scenario, progress=False, plan_fn=...)`` then gives the table,
-        row for row equal to the serial sweep's, in the same order.
+    ClusterAnswers
+        ``plan_fn(query, network=...)``: the next answer (or raises the next error), with
+        the loaded networks as ``plan_fn.networks``;
+        ``compute_scenario(scenario, progress=False, plan_fn=fn, networks=fn.networks)``
+        then gives the table, row for row equal to the serial sweep's, in the same order.
     """
     from distributed import as_completed
 
@@ -145,14 +147,30 @@ def cluster_plan_fn(
     finally:
         if bar is not None:
             bar.close()
-    answers = iter([a for part in parts for a in part])
+    return ClusterAnswers([a for part in parts for a in part], networks)
 
-    def answered(query, network=None):
-        a = next(answers, None)
+
+class ClusterAnswers:
+    """The answers of a distributed sweep, handed out in combination order.
+
+    Parameters
+    ----------
+    answers : list
+        Per combination, an :class:`planner.models.Answer` or ``("error", message, field)``.
+    networks : dict
+        The networks the combinations were planned on, by network key (for
+        :func:`scenarios.sweep.compute_scenario`'s ``networks``).
+    """
+
+    def __init__(self, answers: list, networks: dict):
+        self._answers = iter(answers)
+        self.networks = networks
+
+    def __call__(self, query, network=None):
+        """The next answer; raises the next error as the serial planner call would."""
+        a = next(self._answers, None)
         if a is None:  # beyond the first bad combination: plan it here (raises its error)
             return plan(query, network=network)
         if isinstance(a, tuple):
             raise PlannerError(a[1], field=a[2])
         return a
-
-    return answered

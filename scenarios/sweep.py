@@ -155,7 +155,9 @@ def _answer_row(answer, network) -> dict:
     }
 
 
-def compute_scenario(scenario: Scenario, progress: bool = True, plan_fn=None) -> ScenarioResult:
+def compute_scenario(
+    scenario: Scenario, progress: bool = True, plan_fn=None, networks: dict | None = None
+) -> ScenarioResult:
     """Plan every combination of a loaded scenario (no files written).
 
     Parameters
@@ -167,6 +169,9 @@ def compute_scenario(scenario: Scenario, progress: bool = True, plan_fn=None) ->
     plan_fn : callable, optional
         Called as ``plan_fn(query, network=network)`` instead of :func:`planner.plan`, once
         per combination in order (:mod:`scenarios.distributed` answers from a cluster).
+    networks : dict, optional
+        Networks already loaded, by network key (``((axis, value), ...)``; the ``networks``
+        of :func:`scenarios.distributed.cluster_plan_fn`'s answers), not loaded again.
 
     Returns
     -------
@@ -179,7 +184,7 @@ def compute_scenario(scenario: Scenario, progress: bool = True, plan_fn=None) ->
         message names the file, line and key).
     """
     src = scenario.source or ScenarioText(scenario.path, "")
-    networks: dict[tuple, object] = {}
+    networks = dict(networks or {})
     net_keys = [a.key for a in scenario.axes if a.kind == "network"]
     extra_cols = [a.key for a in scenario.axes if a.key not in RESULT_COLUMNS]
     columns = RESULT_COLUMNS[:4] + extra_cols + RESULT_COLUMNS[4:]
@@ -276,7 +281,9 @@ def run_scenario(path, out_dir=None, progress: bool = True, client=None) -> Scen
 
         combos = iter_combinations(scenario)
         plan_fn = cluster_plan_fn(scenario, client, combos, progress=progress)
-        result = compute_scenario(scenario, progress=False, plan_fn=plan_fn)
+        result = compute_scenario(
+            scenario, progress=False, plan_fn=plan_fn, networks=plan_fn.networks
+        )
     else:
         result = compute_scenario(scenario, progress=progress)
     out = Path(out_dir) if out_dir is not None else Path.cwd() / f"{scenario.path.stem}_results"

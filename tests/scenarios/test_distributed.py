@@ -89,3 +89,56 @@ def test_progress_bar_follows_the_tasks(client, monkeypatch):
     assert seen == sorted(seen)
     assert seen[0] > 0
     assert seen[-1] == scenario.combinations
+
+
+def test_each_network_is_loaded_once(client, tmp_path, monkeypatch):
+    """The distributed sweep hands the networks it loaded to the table builder, which does
+    not load them again (one load per distinct network, three here)."""
+    import scenarios.distributed as dist
+    import scenarios.sweep as sweep
+
+    text = (EXAMPLES / "benchmark_grid.toml").read_text()
+    text = text.replace("n = 25", "n = 8").replace("count = 10", "count = 4")
+    path = tmp_path / "grid.toml"
+    path.write_text(text)
+    serial = compute_scenario(load_scenario(path), progress=False)
+    loads = []
+
+    def counting(load):
+        def wrapped(source):
+            loads.append(source)
+            return load(source)
+
+        return wrapped
+
+    monkeypatch.setattr(dist, "load_network", counting(dist.load_network))
+    monkeypatch.setattr(sweep, "load_network", counting(sweep.load_network))
+    got = run_scenario(path, out_dir=tmp_path / "out", progress=False, client=client)
+    assert got.rows == serial.rows
+    assert len(loads) == len(serial.networks) == 3
+
+
+def _with_unknown_via(tmp_path):
+    """farm.toml with a via stop that is not a node: found only when the query is planned."""
+    for name in ("farm.toml", "farm_network.json"):
+        shutil.copy(EXAMPLES / name, tmp_path / name)
+    path = tmp_path / "farm.toml"
+    text = path.read_text()
+    bad = 'destination = "far_paddock"\nvia = ["nowhere"]'
+    assert text.count('destination = "far_paddock"') == 1
+    path.write_text(text.replace('destination = "far_paddock"', bad))
+    return path
+
+
+@pytest.mark.parametrize("chunk_size", [None, 1])
+def test_a_combination_that_fails_to_plan_raises_the_serial_error(client, tmp_path, chunk_size):
+    from scenarios import ScenarioError
+
+    scenario = load_scenario(_with_unknown_via(tmp_path))
+    with pytest.raises(ScenarioError) as serial:
+        compute_scenario(scenario, progress=False)
+    with pytest.raises(ScenarioError) as dist:
+        compute_scenario_distributed(scenario, client, progress=False, chunk_size=chunk_size)
+    assert str(dist.value) == str(serial.value)
+    assert "via[0]" in str(serial.value) and "nowhere" in str(serial.value)
+    assert "farm.toml:" in str(serial.value)  # located at the query's line
