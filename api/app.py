@@ -102,6 +102,7 @@ def create_app(settings: Settings | str | os.PathLike | None = None, **fields) -
     @asynccontextmanager
     async def lifespan(app):
         readiness.start(settings.warm_up)
+        app.state.work.start_processes()
         yield
         app.state.work.shutdown()
 
@@ -115,7 +116,14 @@ def create_app(settings: Settings | str | os.PathLike | None = None, **fields) -
     app.state.settings = settings
     app.state.repository = repository
     app.state.readiness = readiness
-    app.state.work = WorkPool(settings.work_workers, settings.work_queue, settings.work_budget_s)
+    separate = settings.work_processes and settings.database != "memory"
+    app.state.work = WorkPool(
+        settings.work_workers,
+        settings.work_queue,
+        settings.work_budget_s,
+        repository=repository,
+        process_settings=settings.model_dump() if separate else None,
+    )
     app.add_middleware(MethodsAndMediaTypes, router=app, other_media_types=("/v1/estimates",))
     app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes)
     install_error_handlers(app)

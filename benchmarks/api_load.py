@@ -2,7 +2,7 @@
 """Liveness and cheap requests while the worker pool is saturated, and a cold start.
 
     python benchmarks/api_load.py [--probes 300] [--slow-clients 4] [--trace-points 50000]
-                                  [--work-workers 2] [--json]
+                                  [--work-workers 2] [--no-work-processes] [--no-cold] [--json]
 
 Steps, all in one run, against ``evplan serve`` in a subprocess on 127.0.0.1 (fresh SQLite
 file, one uvicorn worker):
@@ -13,9 +13,13 @@ file, one uvicorn worker):
 2. idle baseline: ``--probes`` sequential ``GET /healthz`` and ``GET /v1/vehicles/ute``
    (a stored-document read), 20 ms apart, p50 / p99 [ms];
 3. saturated: ``--slow-clients`` clients each post estimates of a ``--trace-points`` GNSS
-   trace back to back (about 2 s of work each here), more than the ``--work-workers``
-   computation threads, while the same probes run: p50 / p99 [ms] beside the baseline,
-   and how many slow requests were answered 200 or 503 (queue full / over budget).
+   trace back to back (about 1 s of work each here), more than the ``--work-workers``
+   computation workers, while the same probes run: p50 / p99 [ms] beside the baseline and
+   their ratio, and how many slow requests were answered 200 or 503 (queue full / over
+   budget). The estimates run in worker processes (the server's default with a database
+   file); ``--no-work-processes`` runs them in the server's worker threads instead, for the
+   comparison. The machine's load average is printed with the figures: other programs
+   competing for the cores lengthen both columns.
 
 The goal is a ``/healthz`` p99 under 50 ms while slow work runs.
 """
@@ -36,6 +40,8 @@ from pathlib import Path
 import httpx
 import numpy as np
 
+GOAL_P99_MS = 50.0
+
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
@@ -49,11 +55,11 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def _start(db: str, env_extra: dict) -> tuple[subprocess.Popen, str]:
+def _start(db: str, env_extra: dict, flags=()) -> tuple[subprocess.Popen, str]:
     port = _free_port()
     env = {**os.environ, **env_extra}
     cmd = [sys.executable, "-m", "api.cli", "serve", "--host", "127.0.0.1", "--port", str(port)]
-    cmd += ["--db", db, "--log-level", "warning", "--no-access-log"]
+    cmd += ["--db", db, "--log-level", "warning", "--no-access-log", *flags]
     proc = subprocess.Popen(cmd, env=env, cwd=ROOT)
     url = f"http://127.0.0.1:{port}"
     deadline = time.monotonic() + 120
@@ -129,8 +135,10 @@ def cold_start(tmp: str, grid: dict, vehicle: dict) -> dict:
 
 
 def saturation(tmp: str, args) -> dict:
-    env = {"EVPLAN_WORK_WORKERS": str(args.work_workers), "EVPLAN_WORK_QUEUE": "8"}
-    proc, url = _start(os.path.join(tmp, "load.sqlite"), env)
+    flags = ["--work-workers", str(args.work_workers), "--work-queue", "8"]
+    if args.no_work_processes:
+        flags.append("--no-work-processes")
+    proc, url = _start(os.path.join(tmp, "load.sqlite"), {}, flags)
     try:
         with httpx.Client(base_url=url, timeout=60) as c:
             assert c.put("/v1/vehicles/ute", json=one_terrain()).status_code in (200, 201)
@@ -159,15 +167,25 @@ def saturation(tmp: str, args) -> dict:
         for th in threads:
             th.start()
         time.sleep(1.0)  # let the pool fill
+        load_before = os.getloadavg()[0]
         busy = _probe(url, args.probes)
+        load_after = os.getloadavg()[0]
         stop.set()
         for th in threads:
             th.join(600)
     finally:
         _stop(proc)
+    ratio = {k: busy[k]["p99_ms"] / idle[k]["p99_ms"] for k in busy}
     return {
+        "work_in": "threads" if args.no_work_processes else "processes",
+        "work_workers": args.work_workers,
         "idle": idle,
         "saturated": busy,
+        "p99_ratio_saturated_to_idle": ratio,
+        "goal_healthz_p99_ms": GOAL_P99_MS,
+        "goal_met": busy["healthz"]["p99_ms"] < GOAL_P99_MS,
+        "load_average_1min": [load_before, load_after],
+        "cores": os.cpu_count(),
         "slow_answered_200": codes.count(200),
         "slow_answered_503": codes.count(503),
         "slow_other": len(codes) - codes.count(200) - codes.count(503),
@@ -180,6 +198,11 @@ def main(argv=None) -> int:
     p.add_argument("--slow-clients", type=int, default=4)
     p.add_argument("--trace-points", type=int, default=50_000)
     p.add_argument("--work-workers", type=int, default=2)
+    p.add_argument(
+        "--no-work-processes",
+        action="store_true",
+        help="estimates in the server's worker threads, not in worker processes",
+    )
     p.add_argument("--no-cold", action="store_true", help="skip the cold start")
     p.add_argument("--json", action="store_true")
     args = p.parse_args(argv)
@@ -197,10 +220,18 @@ def main(argv=None) -> int:
               f"ready after {cs['ready_after_s']:.1f} s, first route query "
               f"{cs['first_route_latency_s']:.1f} s (status {cs['first_route_status']}), "
               f"after ready {cs['route_after_ready_ms']:.1f} ms")  # fmt: skip
+    print(f"saturation: {out['work_workers']} workers ({out['work_in']}), "
+          f"{args.slow_clients} clients posting {args.trace_points}-point estimates; "
+          f"load average {out['load_average_1min'][0]:.1f} -> "
+          f"{out['load_average_1min'][1]:.1f} on {out['cores']} cores")  # fmt: skip
     for name in ("healthz", "vehicle"):
         i, s = out["idle"][name], out["saturated"][name]
+        r = out["p99_ratio_saturated_to_idle"][name]
         print(f"{name:8s} idle p50 {i['p50_ms']:.2f} ms p99 {i['p99_ms']:.2f} ms | "
-              f"saturated p50 {s['p50_ms']:.2f} ms p99 {s['p99_ms']:.2f} ms")  # fmt: skip
+              f"saturated p50 {s['p50_ms']:.2f} ms p99 {s['p99_ms']:.2f} ms | "
+              f"p99 ratio {r:.2f}")  # fmt: skip
+    met = "met" if out["goal_met"] else "NOT met"
+    print(f"goal /healthz p99 < {GOAL_P99_MS:g} ms under saturation: {met}")
     print(f"slow estimates: {out['slow_answered_200']} answered 200, "
           f"{out['slow_answered_503']} 503, {out['slow_other']} other")  # fmt: skip
     return 0

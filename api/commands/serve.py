@@ -21,7 +21,9 @@ given here wins over the environment.
 Computations (route searches, estimates, calibrations, observations) run in a bounded pool
 of threads beside the event loop: --work-workers at once, --work-queue waiting, each within
 --work-budget-s seconds; past these limits a request gets 503 naming the limit, while
-/healthz and stored-document reads keep answering.
+/healthz and stored-document reads keep answering. With a database file or server, trace
+estimates run in --work-workers worker processes of their own (--no-work-processes: in
+the threads).
 
 examples:
   evplan serve --db evplan.sqlite
@@ -38,6 +40,7 @@ _FLAGS = {
     "work_workers": "--work-workers",
     "work_queue": "--work-queue",
     "work_budget_s": "--work-budget-s",
+    "work_processes": "--no-work-processes",
     "host": "--host",
     "port": "--port",
     "workers": "--workers",
@@ -114,6 +117,13 @@ def add_arguments(parser) -> None:
         f"({_default('work_budget_s')})",
     )
     parser.add_argument(
+        "--no-work-processes",
+        action="store_true",
+        default=None,
+        help="compute estimates in the worker threads of the server process, not in worker "
+        f"processes (${Settings.environment_name('work_processes')}=false)",
+    )
+    parser.add_argument(
         "--log-level",
         default=None,
         choices=list(get_args(LogLevel)),
@@ -157,6 +167,8 @@ def settings_from_args(args):
         given["max_body_bytes"] = int(args.max_body_mb * 1024 * 1024)
     if args.no_access_log:
         given["access_log"] = False
+    if args.no_work_processes:
+        given["work_processes"] = False
     try:
         return Settings.from_environment(**{k: v for k, v in given.items() if v is not None})
     except ValidationError as exc:

@@ -68,6 +68,12 @@ class Settings(BaseSettings):
         Computations that may wait for a worker [requests]; more get 503.
     work_budget_s : float
         Longest a computation may wait and run [s]; longer gets 503 naming the budget.
+    work_processes : bool
+        Run the computations that hold the GIL for long (estimates of JSON traces) in
+        ``work_workers`` worker processes, each with its own interpreter and a connection
+        to the same database, so ``/healthz`` and cheap requests do not wait for the GIL;
+        only with a database file or server (an in-memory database stays in one process,
+        and they run in the worker threads).
     warm_up : bool
         Compile (or load from numba's cache) the planner's kernels in the background at
         start; ``/readyz`` answers 503 until done.
@@ -100,6 +106,9 @@ class Settings(BaseSettings):
     work_queue: int = Field(16, ge=0, le=100_000, description="Computations waiting [requests]")
     work_budget_s: float = Field(
         60.0, gt=0, le=86_400, allow_inf_nan=False, description="Budget per computation [s]"
+    )
+    work_processes: bool = Field(
+        True, description="GIL-bound computations in worker processes (database file or server)"
     )
     warm_up: bool = Field(True, description="Compile the planner kernels at start")
     network_cache_size: int = Field(16, ge=1, description="Loaded networks kept [networks]")

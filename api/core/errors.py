@@ -58,6 +58,7 @@ __all__ = [
     "errors_at",
     "numeric_failures",
     "over_budget",
+    "error_parts",
     "error_responses",
     "install_error_handlers",
 ]
@@ -292,45 +293,53 @@ def _body(detail: list[dict], status: int, headers=None) -> JSONResponse:
     return JSONResponse({"detail": detail}, status_code=status, headers=headers)
 
 
-async def _on_request_validation(request: Request, exc: RequestValidationError):
-    return _body(clean_errors(exc.errors()), 422)
+def error_parts(exc: BaseException) -> tuple[int, list[dict], dict | None] | None:
+    """Status, ``detail`` items and headers of the response to ``exc``: the one mapping of
+    this module, used by the application's handlers and by computations run in a separate
+    process (whose exceptions are answered from these parts); None for an exception that is
+    not an answer (a bug: 500)."""
+    if isinstance(exc, RequestValidationError):
+        return 422, clean_errors(exc.errors()), None
+    if isinstance(exc, HTTPException):
+        detail = exc.detail
+        if exc.status_code == 400:  # FastAPI/Starlette: a body that cannot be decoded at all
+            msg = f"the body cannot be decoded ({detail}): send UTF-8 JSON"
+            return 422, [{"loc": ["body"], "msg": msg, "type": "json_invalid"}], None
+        if not isinstance(detail, list):
+            detail = [{"loc": [], "msg": str(detail), "type": "http_error"}]
+        headers = getattr(exc, "headers", None)
+        return exc.status_code, detail, dict(headers) if headers else None
+    if isinstance(exc, BudgetExceeded):
+        err = over_budget(exc.budget_s)
+        return err.status_code, err.detail, err.headers
+    if isinstance(exc, StoreUnavailable):
+        item = {"loc": [], "msg": str(exc), "type": "database_unavailable"}
+        return 503, [item], {"Retry-After": "1"}
+    if isinstance(exc, ValidationError):
+        return 422, clean_errors(exc.errors(include_url=False), ("body",)), None
+    if isinstance(exc, PlannerError | VehicleError | ValueError):
+        return 422, [error_item(exc, ("body",))], None
+    return None
 
 
-async def _on_pydantic(request: Request, exc: ValidationError):
-    return _body(clean_errors(exc.errors(include_url=False), ("body",)), 422)
-
-
-async def _on_http(request: Request, exc: HTTPException):
-    detail = exc.detail
-    if exc.status_code == 400:  # FastAPI/Starlette: a body that cannot be decoded at all
-        msg = f"the body cannot be decoded ({detail}): send UTF-8 JSON"
-        return _body([{"loc": ["body"], "msg": msg, "type": "json_invalid"}], 422)
-    if not isinstance(detail, list):
-        detail = [{"loc": [], "msg": str(detail), "type": "http_error"}]
-    return _body(detail, exc.status_code, getattr(exc, "headers", None))
-
-
-async def _on_library(request: Request, exc: Exception):
-    return _body([error_item(exc, ("body",))], 422)
-
-
-async def _on_budget(request: Request, exc: BudgetExceeded):
-    err = over_budget(exc.budget_s)
-    return _body(err.detail, err.status_code, err.headers)
-
-
-async def _on_store_unavailable(request: Request, exc: StoreUnavailable):
-    item = {"loc": [], "msg": str(exc), "type": "database_unavailable"}
-    return _body([item], 503, {"Retry-After": "1"})
+async def _on_error(request: Request, exc: Exception):
+    parts = error_parts(exc)
+    if parts is None:  # pragma: no cover - only the classes above are registered
+        raise exc
+    status, detail, headers = parts
+    return _body(detail, status, headers)
 
 
 def install_error_handlers(app: FastAPI) -> None:
     """Render every error of ``app`` in the one shape (module docstring)."""
-    app.add_exception_handler(RequestValidationError, _on_request_validation)
-    app.add_exception_handler(HTTPException, _on_http)
-    app.add_exception_handler(PlannerError, _on_library)
-    app.add_exception_handler(BudgetExceeded, _on_budget)
-    app.add_exception_handler(VehicleError, _on_library)
-    app.add_exception_handler(ValidationError, _on_pydantic)
-    app.add_exception_handler(ValueError, _on_library)
-    app.add_exception_handler(StoreUnavailable, _on_store_unavailable)
+    for cls in (
+        RequestValidationError,
+        HTTPException,
+        PlannerError,
+        BudgetExceeded,
+        VehicleError,
+        ValidationError,
+        ValueError,
+        StoreUnavailable,
+    ):
+        app.add_exception_handler(cls, _on_error)

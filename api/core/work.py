@@ -9,8 +9,14 @@ pool is saturated.
 
 The worker threads run at a lower scheduling priority than the event loop (Linux: ``nice``
 :data:`WORKER_NICE` for each worker thread): on a machine with as many busy workers as
-cores, the event loop still gets a core as soon as a request arrives (measured by
-``benchmarks/api_load.py``: ``/healthz`` under saturation, beside the idle baseline).
+cores, the event loop still gets a core as soon as a request arrives. A computation that
+holds the GIL for long stretches (a large JSON body parsed by pydantic, Python loops between
+numpy calls) would still make the event loop wait for the interpreter, many times per
+request; :meth:`WorkPool.run_isolated` runs such a computation (the estimate of a JSON
+trace) in one of ``workers`` worker processes instead, each with its own interpreter, the
+same lower priority and a repository on the same database (a file or a PostgreSQL server;
+with an in-memory database it runs in the threads). ``benchmarks/api_load.py`` measures
+``/healthz`` under saturation beside the idle baseline.
 
 Budget: each computation runs inside :func:`planner.budget.within` with what is left of the
 request's budget once it leaves the queue; the planner's long Python loops call
@@ -27,17 +33,23 @@ such work from piling up).
 from __future__ import annotations
 
 import asyncio
+import math
+import multiprocessing
 import os
 import threading
 import time
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
+from concurrent.futures import TimeoutError as FutureTimeout
+from concurrent.futures.process import BrokenProcessPool
 from typing import Any
+
+from starlette.exceptions import HTTPException
 
 from planner import budget
 from planner.errors import BudgetExceeded
 
-from .errors import Overloaded, over_budget
+from .errors import Overloaded, error_parts, over_budget
 
 __all__ = ["WORKER_NICE", "Readiness", "WorkPool", "lower_thread_priority"]
 
@@ -85,16 +97,35 @@ class WorkPool:
     budget_s : float
         Longest a request may wait and compute together [s].
     nice : int
-        Nice levels added to each worker thread [-] (:func:`lower_thread_priority`; 0: the
-        event loop's priority).
+        Nice levels added to each worker thread and process [-] (:func:`lower_thread_priority`;
+        0: the event loop's priority).
+    repository : Repository, optional
+        The application's store and caches, the first argument of :meth:`run_isolated`'s
+        functions when they run in a thread.
+    process_settings : dict, optional
+        The application's settings (``Settings.model_dump()``) for :meth:`run_isolated` in
+        worker processes: each process opens the same database (a file or a PostgreSQL
+        server; not an in-memory one). None: :meth:`run_isolated` runs in the threads.
     """
 
-    def __init__(self, workers: int, queue: int, budget_s: float, nice: int = WORKER_NICE):
+    def __init__(
+        self,
+        workers: int,
+        queue: int,
+        budget_s: float,
+        nice: int = WORKER_NICE,
+        *,
+        repository=None,
+        process_settings: dict | None = None,
+    ):
         self.workers = int(workers)
         self.queue = int(queue)
         self.budget_s = float(budget_s)
         self.nice = int(nice)
+        self.repository = repository
+        self.process_settings = process_settings
         self._executor: ThreadPoolExecutor | None = None
+        self._processes: ProcessPoolExecutor | None = None
         self._lock = threading.Lock()
         self._pending = 0
 
@@ -158,13 +189,135 @@ class WorkPool:
         with budget.within(left):
             return fn(*args, **kwargs)
 
+    async def run_isolated(self, fn: Callable[..., Any], *args) -> Any:
+        """``fn(repository, *args)`` in a worker process, admitted and timed as :meth:`run`.
+
+        A computation that holds the GIL for long stretches (Python loops, JSON parsing of
+        a large body) runs in a process of its own, so the event loop's interpreter never
+        waits for it; the process runs at the workers' lower priority, under the budget
+        left (:func:`planner.budget.within`), with a repository on the same database.
+        Without ``process_settings`` (an in-memory database) it runs in a worker thread
+        with the application's repository.
+
+        Parameters
+        ----------
+        fn : callable
+            A module-level function (sent to the process by reference) taking the
+            repository first; its arguments and result are pickled.
+
+        Raises
+        ------
+        Overloaded
+            As :meth:`run`; an error of ``fn`` is answered as in the application (the
+            mapping of :func:`api.core.errors.error_parts`, done in the process).
+        """
+        if self.process_settings is None:
+            return await self.run(fn, self.repository, *args)
+        return await self.run(self._in_process, fn, args)
+
+    def _process_pool(self) -> ProcessPoolExecutor:
+        with self._lock:
+            if self._processes is None:
+                self._processes = ProcessPoolExecutor(
+                    self.workers,
+                    mp_context=multiprocessing.get_context("spawn"),
+                    initializer=_process_start,
+                    initargs=(self.process_settings, self.nice),
+                )
+            return self._processes
+
+    def start_processes(self) -> None:
+        """Start the worker processes now (each imports the library and opens the database,
+        about a second), not at the first isolated computation; without
+        ``process_settings`` nothing happens."""
+        if self.process_settings is None:
+            return
+        pool = self._process_pool()
+        for _ in range(self.workers):
+            pool.submit(_process_ready)
+
+    def _in_process(self, fn: Callable[..., Any], args: tuple) -> Any:
+        """In a worker thread: ``fn`` in a worker process, waited for within the budget."""
+        left = budget.remaining_s()
+        future = self._process_pool().submit(_process_call, fn, args, left)
+        try:
+            kind, value = future.result(timeout=None if math.isinf(left) else max(left, 0.0))
+        except FutureTimeout:  # the process goes on to its end: its next task waits for it
+            raise BudgetExceeded(self.budget_s) from None
+        except BrokenProcessPool:  # a process died (killed, out of memory): a new pool next
+            with self._lock:
+                self._processes = None
+            raise
+        if kind == "ok":
+            return value
+        if kind == "answer":
+            status, detail, headers = value
+            raise HTTPException(status_code=status, detail=detail, headers=headers)
+        raise RuntimeError(f"the computation failed in its worker process: {value}")
+
     def shutdown(self) -> None:
-        """Cancel queued computations (running ones finish in their threads); a later
-        :meth:`run` starts a new set of threads."""
+        """Cancel queued computations (running ones finish in their threads and processes);
+        a later :meth:`run` starts a new set of threads and processes."""
         with self._lock:
             executor, self._executor = self._executor, None
+            processes, self._processes = self._processes, None
         if executor is not None:
             executor.shutdown(wait=False, cancel_futures=True)
+        if processes is not None:
+            processes.shutdown(wait=False, cancel_futures=True)
+
+
+# --------------------------------------------------------------------------------------------
+# in the worker processes
+# --------------------------------------------------------------------------------------------
+_PROCESS_REPOSITORY = None
+
+
+def _process_start(settings_fields: dict, nice: int) -> None:
+    """Initializer of a worker process: lower priority, a repository on the database, and an
+    end as soon as the server process is gone (its pipes stay open in the worker itself, so
+    the worker would not notice otherwise)."""
+    global _PROCESS_REPOSITORY
+    parent = os.getppid()
+
+    def watch_parent():
+        while os.getppid() == parent:
+            time.sleep(0.5)
+        os._exit(0)
+
+    threading.Thread(target=watch_parent, name="evplan-parent-watch", daemon=True).start()
+    if nice > 0 and hasattr(os, "nice"):
+        try:
+            os.nice(nice)
+        except OSError:
+            pass
+    from ..services.repository import Repository
+    from .config import Settings
+    from .store import Store
+
+    settings = Settings.from_values(**settings_fields)
+    _PROCESS_REPOSITORY = Repository(
+        Store(settings.db_path),
+        network_cache_size=settings.network_cache_size,
+        vehicle_cache_size=settings.vehicle_cache_size,
+    )
+
+
+def _process_ready() -> bool:
+    return _PROCESS_REPOSITORY is not None
+
+
+def _process_call(fn: Callable[..., Any], args: tuple, left_s: float) -> tuple[str, Any]:
+    """``fn(repository, *args)`` under the budget left: ``("ok", result)``, ``("answer",
+    (status, detail, headers))`` for an error the service answers, ``("failed", text)``."""
+    try:
+        with budget.within(None if math.isinf(left_s) else max(left_s, 1e-3)):
+            return "ok", fn(_PROCESS_REPOSITORY, *args)
+    except Exception as exc:
+        parts = error_parts(exc)
+        if parts is None:
+            return "failed", f"{type(exc).__name__}: {exc}"
+        return "answer", parts
 
 
 class Readiness:

@@ -22,7 +22,7 @@ from ..services.traces import (
     read_uploaded_trace,
 )
 
-__all__ = ["router", "MULTIPART_SCHEMA", "REQUEST_MODELS"]
+__all__ = ["router", "MULTIPART_SCHEMA", "REQUEST_MODELS", "estimate_json"]
 
 router = APIRouter(prefix="/v1/estimates", tags=["estimates"])
 
@@ -105,6 +105,13 @@ async def _from_form(request: Request, settings):
     return req, upload, fmt
 
 
+def estimate_json(repository, raw: bytes, max_points: int) -> dict:
+    """The estimate of a JSON request body (parsed, validated and computed; in a worker
+    process of the pool, :meth:`api.core.work.WorkPool.run_isolated`)."""
+    req, trace = parse_estimate_json(raw, max_points)
+    return estimate(repository, req, trace, "json")
+
+
 @router.post(
     "",
     response_model=EstimateResponse,
@@ -143,12 +150,7 @@ async def post_estimate(request: Request, repository: RepositoryDep, settings: S
         return await work.run(from_file)
     if ctype in ("application/json", "") or ctype.endswith("+json"):
         raw = await request.body()
-
-        def from_json():
-            req, trace = parse_estimate_json(raw, settings.max_trace_points)
-            return estimate(repository, req, trace, "json")
-
-        return await work.run(from_json)
+        return await work.run_isolated(estimate_json, raw, settings.max_trace_points)
     raise UnsupportedMediaType(
         f"unsupported content type {ctype!r}: send JSON or multipart/form-data",
         ("header", "content-type"),

@@ -60,6 +60,11 @@ def test_serve_pool_flags_over_the_environment(monkeypatch):
     s = serve.settings_from_args(_serve_args(["--work-queue", "4"]))
     assert s.work_workers == Settings.default("work_workers") and s.work_queue == 4
     assert s.work_budget_s == 9.5
+    assert s.work_processes is True
+    assert serve.settings_from_args(_serve_args(["--no-work-processes"])).work_processes is False
+    monkeypatch.setenv("EVPLAN_WORK_PROCESSES", "false")
+    assert serve.settings_from_args(_serve_args([])).work_processes is False
+    monkeypatch.delenv("EVPLAN_WORK_PROCESSES")
     # the pool of the application is built from these settings
     app = create_app(s)
     work = app.state.work

@@ -301,3 +301,100 @@ def test_a_curved_search_past_its_budget_stops_and_frees_its_worker(monkeypatch)
     finally:
         srv.should_exit = True
         thread.join(10)
+
+
+# --------------------------------------------------------------------------------------------
+# computations in worker processes (run_isolated)
+# --------------------------------------------------------------------------------------------
+def where_am_i(repository, tag: str) -> dict:
+    """A computation of the tests below: the worker's process id and the stored vehicle."""
+    import os
+
+    return {"pid": os.getpid(), "tag": tag, "Km": repository.vehicle(None, "ute").Km}
+
+
+def fails(repository, kind: str):
+    """A computation that fails as ``kind`` says."""
+    import planner.budget
+    from api.core.errors import NotFound
+
+    if kind == "not_found":
+        raise NotFound("vehicle", "ghost", ("body", "vehicle_id"))
+    if kind == "value":
+        raise ValueError("the trace is too short")
+    if kind == "budget":
+        with planner.budget.within(0.001):
+            time.sleep(0.01)
+            planner.budget.check()
+    raise LookupError("a bug")
+
+
+@pytest.fixture
+def process_pool(tmp_path):
+    from fastapi.testclient import TestClient
+
+    from api.core.config import Settings
+
+    settings = Settings.from_values(db_path=str(tmp_path / "pool.sqlite"), warm_up=False)
+    app = create_app(settings)
+    assert app.state.work.process_settings is not None  # a file database: processes
+    with TestClient(app) as c:
+        assert c.put("/v1/vehicles/ute", json=vehicle()).status_code == 201
+    pool = WorkPool(1, 4, 60.0, repository=None, process_settings=settings.model_dump())
+    yield pool
+    pool.shutdown()
+
+
+def test_isolated_computations_run_in_another_process_with_the_same_database(process_pool):
+    import os
+
+    async def main():
+        process_pool.start_processes()
+        a = await process_pool.run_isolated(where_am_i, "a")
+        b = await process_pool.run_isolated(where_am_i, "b")
+        return a, b
+
+    a, b = asyncio.run(main())
+    assert a["pid"] != os.getpid() and a["pid"] == b["pid"]  # one worker process, kept
+    assert (a["tag"], b["tag"]) == ("a", "b") and a["Km"] == vehicle()["Km"]
+    assert process_pool.pending == 0
+
+
+def test_isolated_errors_are_answered_as_in_the_application(process_pool):
+    from starlette.exceptions import HTTPException
+
+    async def outcome(kind):
+        try:
+            await process_pool.run_isolated(fails, kind)
+        except HTTPException as exc:
+            return exc.status_code, exc.detail, exc.headers
+        except RuntimeError as exc:
+            return "failed", str(exc), None
+        raise AssertionError("no error")
+
+    async def main():
+        return [await outcome(k) for k in ("not_found", "value", "budget", "bug")]
+
+    not_found, value, over, bug = asyncio.run(main())
+    assert not_found[0] == 404 and not_found[1][0]["loc"] == ["body", "vehicle_id"]
+    assert value[:2] == (
+        422,
+        [{"loc": ["body"], "msg": "the trace is too short", "type": "value_error"}],
+    )
+    assert over[0] == 503 and "work budget of 0.001 s" in over[1][0]["msg"] and over[2]
+    assert bug[0] == "failed" and "LookupError: a bug" in bug[1]
+    assert process_pool.pending == 0
+
+
+def test_without_a_database_file_isolated_work_runs_in_the_threads():
+    import os
+
+    from fastapi.testclient import TestClient
+
+    app = create_app(None, warm_up=False)
+    assert app.state.work.process_settings is None
+    with TestClient(app) as c:
+        assert c.put("/v1/vehicles/ute", json=vehicle()).status_code == 201
+    result = asyncio.run(app.state.work.run_isolated(where_am_i, "t"))
+    assert result["pid"] == os.getpid() and result["Km"] == vehicle()["Km"]
+    app.state.work.shutdown()
