@@ -573,7 +573,8 @@ def auto_queue_size(
     noise : PositionNoise, optional
         The estimate :func:`estimate_position_noise` gives for ``positions``, ``dt``,
         ``max_window`` and this degree, when the caller already has it (it is then not
-        estimated again; its ``max_window``, ``fit_degree`` and ``n_samples`` must match).
+        estimated again; its ``max_window``, ``fit_degree``, ``n_samples`` and ``dt_s``
+        must match, else ``ValueError``).
 
     Returns
     -------
@@ -597,11 +598,12 @@ def auto_queue_size(
         noise = estimate_position_noise(positions, dt, max_window=max_window, degree=degree)
     else:
         n_pos = _positions_matrix(positions).shape[0]
-        expected = (min(max_window, n_pos // 3), degree, n_pos)
-        if (noise.max_window, noise.fit_degree, noise.n_samples) != expected:
+        expected = (min(max_window, n_pos // 3), degree, n_pos, check_dt(dt))
+        made = (noise.max_window, noise.fit_degree, noise.n_samples, noise.dt_s)
+        if made != expected:
             raise ValueError(
-                "noise: estimate made with max_window, degree, samples "
-                f"{(noise.max_window, noise.fit_degree, noise.n_samples)}; expected {expected}"
+                f"noise: estimate made with max_window, degree, samples, dt {made}; "
+                f"expected {expected}"
             )
     n = noise.n_samples
     if criterion == "mse":
