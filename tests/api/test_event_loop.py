@@ -119,3 +119,43 @@ def test_health_answers_while_a_slow_operation_runs(server, monkeypatch, operati
     assert r.status_code == 200, r.text
     assert done["health"] < done["slow"]
     assert done["health"] - started < SLOW_S / 4  # not queued behind the slow one
+
+
+def test_an_estimate_in_a_worker_process_answers_as_in_a_thread_while_health_answers(tmp_path):
+    """With a database file, ``evplan serve`` computes estimates in worker processes: the
+    answer is the one the threads give (an in-memory app), and ``/healthz`` keeps answering
+    while a large trace is computed."""
+    import os
+
+    from fastapi.testclient import TestClient
+
+    from tests.live_server import ServeProcess
+
+    big = {"trace": straight_trace(150_000), "vehicle_id": "one", "include_series": False}
+    small = {**big, "trace": straight_trace(300), "include_series": True}
+    with TestClient(create_app(None, warm_up=False)) as local:
+        assert local.put("/v1/vehicles/one", json=one_terrain()).status_code == 201
+        in_thread = [local.post("/v1/estimates", json=b).json() for b in (small, big)]
+    srv = ServeProcess(tmp_path / "db.sqlite", dict(os.environ))
+    try:
+        with httpx.Client(base_url=srv.url, timeout=300) as c:
+            assert c.put("/v1/vehicles/one", json=one_terrain()).status_code == 201
+            first = c.post("/v1/estimates", json=small)
+            assert first.status_code == 200, first.text
+            assert first.json() == in_thread[0]
+            missing = c.post("/v1/estimates", json={**small, "vehicle_id": "ghost"})
+            assert missing.status_code == 404
+            assert missing.json()["detail"][0]["loc"] == ["body", "vehicle_id"]
+            with ThreadPoolExecutor(1) as pool:
+                slow = pool.submit(c.post, "/v1/estimates", json=big)
+                answered_meanwhile = 0
+                while not slow.done():
+                    h = c.get("/healthz")
+                    assert h.status_code == 200 and h.json()["status"] == "ok"
+                    answered_meanwhile += not slow.done()
+                r = slow.result(300)
+        assert r.status_code == 200, r.text
+        assert r.json() == in_thread[1]
+        assert answered_meanwhile >= 3
+    finally:
+        srv.stop()
