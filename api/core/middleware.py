@@ -94,7 +94,8 @@ def is_json_media_type(content_type: str) -> bool:
 
 class MethodsAndMediaTypes:
     """``OPTIONS`` and ``405`` with the full ``Allow`` header of a path, and ``415`` for a
-    body that is not JSON on an operation that reads JSON.
+    body that is not JSON on an operation that reads JSON, or that is sent with a
+    ``Content-Encoding`` (bodies are read as sent, never decompressed by the service).
 
     The routes of one path are separate per method, so the router alone would answer 405
     with the methods of one of them; here the methods of every route matching the path are
@@ -164,6 +165,26 @@ class MethodsAndMediaTypes:
                 detail = [{"loc": [], "msg": msg, "type": "method_not_allowed"}]
                 await _send_json(send, 405, {"detail": detail}, extra=allow)
                 return
+            if method in ("POST", "PUT", "PATCH"):
+                encoding = ""
+                for name, value in scope.get("headers", ()):
+                    if name == b"content-encoding":
+                        encoding = value.decode("latin-1").strip()
+                if encoding and encoding.lower() != "identity":
+                    # bodies are read as sent; a compressed body would be parsed as garbage
+                    msg = (
+                        f"unsupported content encoding {encoding!r}: send the body "
+                        "uncompressed (a trace upload may itself be a gzip file)"
+                    )
+                    detail = [
+                        {
+                            "loc": ["header", "content-encoding"],
+                            "msg": msg,
+                            "type": "unsupported_media_type",
+                        }
+                    ]
+                    await _send_json(send, 415, {"detail": detail}, close=True)
+                    return
             if method in ("POST", "PUT", "PATCH") and scope["path"] not in self.other_media_types:
                 ctype = ""
                 for name, value in scope.get("headers", ()):

@@ -278,6 +278,28 @@ def test_a_body_that_is_not_json_is_415(client, method, url, body, ctype):
     assert ok.status_code != 415
 
 
+@pytest.mark.parametrize("encoding", ["gzip", "deflate", "br"])
+@pytest.mark.parametrize(
+    "method,url,body",
+    [*JSON_OPERATIONS, ("POST", "/v1/estimates", lambda: {"trace": {}})],
+    ids=lambda x: str(x)[:24],
+)
+def test_a_compressed_body_is_415_naming_the_encoding(client, method, url, body, encoding):
+    import gzip
+
+    raw = gzip.compress(json.dumps(body()).encode())
+    headers = {"content-type": "application/json", "content-encoding": encoding}
+    r = client.request(method, url, content=raw, headers=headers)
+    assert r.status_code == 415, r.text
+    err = errors_of(r)[0]
+    assert err["loc"] == ["header", "content-encoding"]
+    assert repr(encoding) in err["msg"]
+    # identity is no encoding at all
+    headers["content-encoding"] = "identity"
+    ok = client.request(method, url, content=json.dumps(body()), headers=headers)
+    assert ok.status_code != 415
+
+
 @pytest.mark.parametrize(
     "url,methods",
     [
