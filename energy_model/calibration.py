@@ -86,6 +86,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import budget
 from .io.motives import LabTest
 from .power import battery_power
 from .trace import Trace
@@ -438,6 +439,7 @@ def calibrate(
         return Vehicle(mass_kg=mass_kg, cruise_speed_mps=cruise_speed_mps, **vals)
 
     def residual(x):
+        budget.check()  # a caller's time budget (energy_model.budget.within) stops the fit
         return battery_power(vehicle_of(x), v, a, th) - P
 
     start = dict(_START)

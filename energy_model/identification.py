@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import budget
 from .tractive import TractiveModel
 
 __all__ = [
@@ -348,6 +349,7 @@ def identify_parameters(
         raise ValueError(f"confidence must be in (0, 1), got {confidence!r}")
 
     def fun(x):
+        budget.check()  # a caller's time budget (energy_model.budget.within) stops the fit
         return (_residual_parts(x, v, idx)[0] - p) / w
 
     def jac(x):
@@ -522,6 +524,7 @@ def fit_at_fixed_km(
         return np.concatenate([[km], y])
 
     def fun(y):
+        budget.check()
         return _residual_parts(full(y), v, idx)[0] - p
 
     def jac(y):

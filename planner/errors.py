@@ -2,6 +2,17 @@
 
 from __future__ import annotations
 
+from energy_model.budget import BudgetExceeded
+
+__all__ = [
+    "BudgetExceeded",
+    "NetworkFormatError",
+    "PlannerError",
+    "RouteInfeasible",
+    "UnknownNode",
+    "UnknownTerrain",
+]
+
 
 class PlannerError(Exception):
     """Base class of every error the planner raises on purpose.
@@ -63,17 +74,3 @@ class RouteInfeasible(PlannerError):
         self.unreachable = unreachable
         self.details = details
         super().__init__(reason)
-
-
-class BudgetExceeded(PlannerError):
-    """A computation ran past the time budget it was given (:func:`planner.budget.within`).
-
-    Attributes
-    ----------
-    budget_s : float
-        The budget that was exceeded [s].
-    """
-
-    def __init__(self, budget_s: float):
-        self.budget_s = float(budget_s)
-        super().__init__(f"the computation ran past its budget of {self.budget_s:g} s")
