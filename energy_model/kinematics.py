@@ -60,6 +60,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from . import budget
 from .gnss import geodetic_to_enu
 from .grade import grade_from_elevation
 from .trace import Trace
@@ -763,6 +764,7 @@ def along_track_kinematics(
             int(idx.size), 0, "given" if Q is not None else "none",
         )  # fmt: skip
     Q, q_rule = _velocity_queue(along, Q, target_velocity_variance, reference_speed, q_reference)
+    budget.check()  # between the pipeline's stages: a caller's time budget stops it here
     dt = along.time_step_s
     grid, s_grid, t_fix, noise = along.grid_time_s, along.distance_m, along.fix_time_s, along.noise
     m = grid.size
@@ -782,6 +784,7 @@ def along_track_kinematics(
             noise_a = noise
         Qa = _queue_for_acceleration_variance(noise_a, dt, target_a, m)
     Qa = max(Q, 2) if Qa is None else Qa
+    budget.check()
     v = velocity_series(s_grid, dt, Q)
     # Refer each full-queue estimate (samples i >= q) to its queue centre t_i - q dt/2, then
     # sample at the trace times. The head samples i < q (shorter queues, far larger variance:

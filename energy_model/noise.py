@@ -65,6 +65,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from . import budget
 from .velocity import check_dt, optimal_weights, velocity_series, weights_variance_factor
 
 
@@ -505,6 +506,7 @@ def predicted_velocity_mse(
     top = max(qs)
     bias2 = np.empty(top)
     for Q in range(1, top + 1):
+        budget.check()  # each queue size is a pass over the trace
         a2, j2 = motion_power(x, dt, max(Q + 2, 4), noise)
         fa, fj = _lag_factors(Q, dt)
         if reference == "centre":
@@ -858,6 +860,7 @@ def reference_queue_size(
         count += i.size
         rs = r[s]
         for Q in q_list:
+            budget.check()
             v = velocity_series(x[s], dt, Q)[i]
             speed = np.sqrt(np.einsum("ij,ij->i", v, v))
             ref = rs[i] if reference == "newest" else _reference_at_centre(rs, i, Q)

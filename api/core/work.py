@@ -19,9 +19,10 @@ with an in-memory database it runs in the threads). ``benchmarks/api_load.py`` m
 ``/healthz`` under saturation beside the idle baseline.
 
 Budget: each computation runs inside :func:`planner.budget.within` with what is left of the
-request's budget once it leaves the queue; the planner's long Python loops and the
-calibration fits' residual functions call :func:`planner.budget.check`
-(:mod:`energy_model.budget`), so a search or a fit past its budget stops with
+request's budget once it leaves the queue (in a worker process too); the planner's long
+Python loops, the calibration fits' residual functions and the stages of the GNSS pipeline
+call :func:`planner.budget.check` (:mod:`energy_model.budget`), so a search, a fit or an
+estimate past its budget stops with
 :class:`planner.errors.BudgetExceeded` and its worker is free at once. Over budget, or with
 the queue full, the request is answered with 503 naming the budget or the limits
 (:class:`api.core.errors.Overloaded`, :func:`api.core.errors.over_budget`). A computation

@@ -106,3 +106,25 @@ def test_a_series_calibration_stops_at_its_budget(monkeypatch):
     _slow_check(monkeypatch)
     with budget.within(0.01), pytest.raises(BudgetExceeded):
         calibrate([trace], fit=("Kv", "Kt"), mass_kg=1500.0)
+
+
+def test_a_trip_estimate_stops_at_its_budget(monkeypatch):
+    import numpy as np
+
+    from energy_model.trace import Trace
+    from energy_model.trip_energy import estimate_trip_energy
+    from energy_model.vehicle import Vehicle
+
+    rng = np.random.default_rng(3)
+    t = np.arange(900.0)
+    north_m = np.cumsum(5.0 + np.sin(t / 60.0)) + rng.normal(0.0, 1.5, t.size)
+    lat = -23.0 + north_m / 111_320.0
+    trace = Trace(t, lat, np.full(t.size, 120.0), np.zeros(t.size))
+    vehicle = Vehicle(
+        Km=2.78e-5, Kv=1.9, Kt={"farm_track": 1660.0}, mass_kg=3200.0, drivetrain_efficiency=0.85
+    )
+    whole = estimate_trip_energy(trace, vehicle)  # unbounded: it finishes
+    assert np.isfinite(whole.energy_wh) and whole.energy_wh > 0
+    _slow_check(monkeypatch)
+    with budget.within(0.01), pytest.raises(BudgetExceeded):
+        estimate_trip_energy(trace, vehicle)
