@@ -3,6 +3,9 @@ the planner's kernels are compiled, so a route query does not wait for the compi
 
 from __future__ import annotations
 
+import os
+import socket
+
 from fastapi import APIRouter, Request
 from fastapi.responses import JSONResponse
 
@@ -24,6 +27,7 @@ def healthz(repository: RepositoryDep) -> dict:
         "version": package_version(),
         "api_version": API_VERSION,
         "database": repository.database,
+        "instance": f"{socket.gethostname()}:{os.getpid()}",
     }
 
 

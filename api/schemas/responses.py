@@ -57,6 +57,9 @@ class Health(BaseModel):
     version: str = Field(description="Version of the installed evplan package")
     api_version: str = Field(description="Version of the HTTP API (the /v1 paths)")
     database: str = Field(description='"sqlite" file, "memory" or "postgresql"')
+    instance: str = Field(
+        description="The server process that answered, host:pid (with --workers N, one of N)"
+    )
 
 
 class Readiness(BaseModel):

@@ -87,3 +87,93 @@ def test_a_write_through_one_is_read_and_planned_through_the_other(pair):
     assert b.delete("/v1/vehicles/v").status_code == 200
     assert a.get("/v1/vehicles/v").status_code == 404
     assert a.post("/v1/routes", json=ROUTE).status_code == 404
+
+
+def _instances_answering(url: str, want: int, tries: int = 400) -> dict[str, httpx.Response]:
+    """Fresh connections to ``url``'s /healthz until ``want`` processes have answered."""
+    seen: dict[str, httpx.Response] = {}
+    for _ in range(tries):
+        with httpx.Client(base_url=url, timeout=30) as c:  # a new connection each time
+            r = c.get("/healthz")
+        seen.setdefault(r.json()["instance"], r)
+        if len(seen) >= want:
+            break
+    return seen
+
+
+def _read_through_each(url: str, path: str, instances: int, tries: int = 400) -> dict:
+    """GET ``path`` over fresh connections until every one of ``instances`` processes has
+    answered it (each request's process named by a /healthz on the same connection)."""
+    got: dict[str, httpx.Response] = {}
+    for _ in range(tries):
+        with httpx.Client(base_url=url, timeout=30) as c:
+            who = c.get("/healthz").json()["instance"]
+            got.setdefault(who, c.get(path))
+        if len(got) >= instances:
+            break
+    return got
+
+
+def test_serve_workers_2_reads_one_workers_write_through_the_other(tmp_path):
+    """``evplan serve --workers 2``: two processes on one port and one database file; a
+    write answered by one is read by the other, and both caches follow the stored version."""
+    from tests.live_server import free_port
+
+    port = free_port()
+    url = f"http://127.0.0.1:{port}"
+    cmd = [sys.executable, "-m", "api.cli", "serve", "--host", "127.0.0.1", "--port", str(port)]
+    cmd += ["--db", str(tmp_path / "evplan.sqlite3"), "--workers", "2"]
+    cmd += ["--log-level", "warning", "--no-access-log"]
+    env = {**os.environ, "EVPLAN_WARM_UP": "false"}
+    proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 90
+        while True:
+            try:
+                if httpx.get(url + "/healthz", timeout=1).status_code == 200:
+                    break
+            except httpx.HTTPError:
+                pass
+            assert proc.poll() is None, "evplan serve --workers 2 exited"
+            assert time.monotonic() < deadline, "evplan serve --workers 2 did not start"
+            time.sleep(0.1)
+        seen = _instances_answering(url, 2)
+        assert len(seen) == 2, f"only {list(seen)} answered"
+
+        with httpx.Client(base_url=url, timeout=30) as c:
+            writer = c.get("/healthz").json()["instance"]
+            assert c.put("/v1/networks/n", json=small_network()).status_code == 201
+            assert c.put("/v1/vehicles/v", json=vehicle()).status_code == 201
+        reads = _read_through_each(url, "/v1/vehicles/v", 2)
+        assert set(reads) == set(seen)
+        assert any(who != writer for who in reads)  # read by the process that did not write
+        for r in reads.values():
+            assert r.status_code == 200 and r.json()["vehicle"]["mass_kg"] == 2000.0
+
+        energies = {}
+        for _ in range(400):  # every process plans (and caches) version 1
+            with httpx.Client(base_url=url, timeout=30) as c:
+                who = c.get("/healthz").json()["instance"]
+                energies.setdefault(who, c.post("/v1/routes", json=ROUTE).json()["energy_wh"])
+            if len(energies) == 2:
+                break
+        assert len(energies) == 2 and len(set(energies.values())) == 1
+
+        heavier = {**vehicle(), "mass_kg": 4000.0}
+        with httpx.Client(base_url=url, timeout=30) as c:
+            r = c.put("/v1/vehicles/v", json=heavier, headers={"If-Match": '"1"'})
+            assert r.status_code == 200 and r.headers["etag"] == '"2"'
+        after = {}
+        for _ in range(400):  # both caches follow version 2
+            with httpx.Client(base_url=url, timeout=30) as c:
+                who = c.get("/healthz").json()["instance"]
+                after.setdefault(who, c.post("/v1/routes", json=ROUTE).json()["energy_wh"])
+            if len(after) == 2:
+                break
+        assert len(after) == 2
+        base = next(iter(energies.values()))
+        assert all(e > base for e in after.values())
+        assert len(set(after.values())) == 1
+    finally:
+        proc.terminate()
+        proc.wait(30)
