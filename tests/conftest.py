@@ -1,4 +1,12 @@
-"""Shared fixtures: where the third-party data lies (tests skip cleanly without it)."""
+"""Shared fixtures: where the third-party data lies (tests skip cleanly without it), and the
+hypothesis profiles.
+
+Hypothesis profiles: ``ci`` (chosen when ``CI`` is set, as ``.ci/run`` does) draws the same
+examples on every run (``derandomize``), so a property that fails in CI fails again when run
+again, and prints the reproduction blob; ``dev`` (the default elsewhere) draws new examples
+each run and keeps failures in the local example database. Cases a property once found are
+pinned in its test with ``@example``. ``HYPOTHESIS_PROFILE`` picks a profile explicitly.
+"""
 
 from __future__ import annotations
 
@@ -6,6 +14,13 @@ import os
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
+
+settings.register_profile("ci", derandomize=True, deadline=None, print_blob=True, database=None)
+settings.register_profile("dev", derandomize=False, deadline=None, print_blob=True)
+settings.load_profile(
+    os.environ.get("HYPOTHESIS_PROFILE") or ("ci" if os.environ.get("CI") else "dev")
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -8,7 +8,7 @@ import math
 import networkx as nx
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from scipy.optimize import brentq, minimize_scalar
 
@@ -422,6 +422,28 @@ def test_eco_speed_route_uses_the_semantics_edge_energy(seed):
     soc_max=st.floats(0.6, 1.0),
     objective=st.sampled_from(["time", "energy"]),
 )
+# cases this property once found: arrivals 2e-8 to 1e-5 Wh under the 60 Wh reserve
+@example(
+    e=[40.93337961387152, 285.0926802104956],
+    chargers={0, 1, 5},
+    soc0=0.31173540553237533,
+    soc_max=0.9440909822270861,
+    objective="time",
+)
+@example(
+    e=[39.58902298274825, 196.09158300266864],
+    chargers={0, 1},
+    soc0=0.3391372618629248,
+    soc_max=0.6024707315137112,
+    objective="energy",
+)
+@example(
+    e=[-56.63958497729524, 107.10680773348179, 269.18618290845666],
+    chargers={0, 2, 5},
+    soc0=0.5127266762605134,
+    soc_max=0.7241361345714225,
+    objective="time",
+)
 def test_charge_schedule_profile_obeys_the_exact_dynamics(e, chargers, soc0, soc_max, objective):
     """Any answer's SoC profile is the exact replay, above the reserve, within the cap."""
     K = len(e)
@@ -443,7 +465,7 @@ def test_charge_schedule_profile_obeys_the_exact_dynamics(e, chargers, soc0, soc
     s = soc0 * C
     for i in range(K + 1):
         np.testing.assert_allclose(r.soc_arrival_wh[i], s, atol=1e-6)
-        assert s >= smin - 1e-6
+        assert s >= smin - (1e-9 + 1e-12 * C)  # the reserve, up to round-off
         if r.charge_wh[i] > 0:
             assert walk[i] in power
             s = s + r.charge_wh[i]
