@@ -102,7 +102,8 @@ def create_app(settings: Settings | str | os.PathLike | None = None, **fields) -
     @asynccontextmanager
     async def lifespan(app):
         readiness.start(settings.warm_up)
-        app.state.work.start_processes()
+        if app.state.prestart_work_processes:  # evplan serve: ready before the first estimate
+            app.state.work.start_processes()
         yield
         app.state.work.shutdown()
 
@@ -116,6 +117,10 @@ def create_app(settings: Settings | str | os.PathLike | None = None, **fields) -
     app.state.settings = settings
     app.state.repository = repository
     app.state.readiness = readiness
+    # Worker processes start at the first computation that needs them, or with the server
+    # when this is set (``evplan serve`` sets it: an application built for a test does not
+    # pay for processes it never uses).
+    app.state.prestart_work_processes = False
     separate = settings.work_processes and settings.database != "memory"
     app.state.work = WorkPool(
         settings.work_workers,

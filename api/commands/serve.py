@@ -186,7 +186,9 @@ def app_from_env():
     from api.app import create_app
     from api.core.config import Settings
 
-    return create_app(Settings.from_environment())
+    app = create_app(Settings.from_environment())
+    app.state.prestart_work_processes = True  # started with the server, not at first use
+    return app
 
 
 def _best(module: str, fallback: str) -> str:
