@@ -89,15 +89,16 @@ def test_a_write_through_one_is_read_and_planned_through_the_other(pair):
     assert a.post("/v1/routes", json=ROUTE).status_code == 404
 
 
-def _instances_answering(url: str, want: int, tries: int = 400) -> dict[str, httpx.Response]:
-    """Fresh connections to ``url``'s /healthz until ``want`` processes have answered."""
+def _instances_answering(url: str, want: int, within_s: float = 90.0) -> dict:
+    """Fresh connections to ``url``'s /healthz until ``want`` processes have answered (the
+    server's processes start one after the other), or ``within_s`` has passed."""
     seen: dict[str, httpx.Response] = {}
-    for _ in range(tries):
+    deadline = time.monotonic() + within_s
+    while len(seen) < want and time.monotonic() < deadline:
         with httpx.Client(base_url=url, timeout=30) as c:  # a new connection each time
             r = c.get("/healthz")
         seen.setdefault(r.json()["instance"], r)
-        if len(seen) >= want:
-            break
+        time.sleep(0.01)
     return seen
 
 
