@@ -56,7 +56,12 @@ _DESCRIPTION = (
 )
 
 
-def create_app(settings: Settings | str | os.PathLike | None = None, **fields) -> FastAPI:
+def create_app(
+    settings: Settings | str | os.PathLike | None = None,
+    *,
+    worker_processes: bool = False,
+    **fields,
+) -> FastAPI:
     """Build the evplan HTTP API.
 
     Parameters
@@ -66,6 +71,11 @@ def create_app(settings: Settings | str | os.PathLike | None = None, **fields) -
         database file (created if absent), ``None`` for an in-memory database that lives as
         long as the app. The short forms read nothing from the environment; use
         ``Settings.from_environment()`` for that.
+    worker_processes : bool
+        Run the computations that hold the GIL for long (estimates of JSON traces) in worker
+        processes of their own, started with the application (``evplan serve`` sets it; with
+        ``work_processes`` off or an in-memory database they stay in the threads). An
+        application built in-process (a test, an embedding) computes in its threads.
     **fields
         Settings fields given by name (``db_path``, ``api_key``, ``max_body_bytes``,
         ``max_trace_points``, ``work_workers``, ``work_budget_s``, ...); they replace those
@@ -102,8 +112,7 @@ def create_app(settings: Settings | str | os.PathLike | None = None, **fields) -
     @asynccontextmanager
     async def lifespan(app):
         readiness.start(settings.warm_up)
-        if app.state.prestart_work_processes:  # evplan serve: ready before the first estimate
-            app.state.work.start_processes()
+        app.state.work.start_processes()  # with worker processes: ready before the first use
         yield
         app.state.work.shutdown()
 
@@ -117,11 +126,7 @@ def create_app(settings: Settings | str | os.PathLike | None = None, **fields) -
     app.state.settings = settings
     app.state.repository = repository
     app.state.readiness = readiness
-    # Worker processes start at the first computation that needs them, or with the server
-    # when this is set (``evplan serve`` sets it: an application built for a test does not
-    # pay for processes it never uses).
-    app.state.prestart_work_processes = False
-    separate = settings.work_processes and settings.database != "memory"
+    separate = worker_processes and settings.work_processes and settings.database != "memory"
     app.state.work = WorkPool(
         settings.work_workers,
         settings.work_queue,

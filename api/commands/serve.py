@@ -186,9 +186,7 @@ def app_from_env():
     from api.app import create_app
     from api.core.config import Settings
 
-    app = create_app(Settings.from_environment())
-    app.state.prestart_work_processes = True  # started with the server, not at first use
-    return app
+    return create_app(Settings.from_environment(), worker_processes=True)
 
 
 def _best(module: str, fallback: str) -> str:

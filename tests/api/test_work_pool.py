@@ -336,8 +336,9 @@ def process_pool(tmp_path):
     from api.core.config import Settings
 
     settings = Settings.from_values(db_path=str(tmp_path / "pool.sqlite"), warm_up=False)
-    app = create_app(settings)
-    assert app.state.work.process_settings is not None  # a file database: processes
+    assert create_app(settings).state.work.process_settings is None  # in-process: threads
+    app = create_app(settings, worker_processes=True)
+    assert app.state.work.process_settings is not None  # as evplan serve, a file database
     with TestClient(app) as c:
         assert c.put("/v1/vehicles/ute", json=vehicle()).status_code == 201
     pool = WorkPool(1, 4, 60.0, repository=None, process_settings=settings.model_dump())
