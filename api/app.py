@@ -73,9 +73,10 @@ def create_app(
         ``Settings.from_environment()`` for that.
     worker_processes : bool
         Run the computations that hold the GIL for long (estimates of JSON traces) in worker
-        processes of their own, started with the application (``evplan serve`` sets it; with
-        ``work_processes`` off or an in-memory database they stay in the threads). An
-        application built in-process (a test, an embedding) computes in its threads.
+        processes of their own, started at the first such computation (about a second, once)
+        (``evplan serve`` sets it; with ``work_processes`` off or an in-memory database they
+        stay in the threads). An application built in-process (a test, an embedding)
+        computes in its threads.
     **fields
         Settings fields given by name (``db_path``, ``api_key``, ``max_body_bytes``,
         ``max_trace_points``, ``work_workers``, ``work_budget_s``, ...); they replace those
@@ -112,7 +113,6 @@ def create_app(
     @asynccontextmanager
     async def lifespan(app):
         readiness.start(settings.warm_up)
-        app.state.work.start_processes()  # with worker processes: ready before the first use
         yield
         app.state.work.shutdown()
 
