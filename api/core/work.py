@@ -224,7 +224,7 @@ class WorkPool:
                     self.workers,
                     mp_context=multiprocessing.get_context("spawn"),
                     initializer=_process_start,
-                    initargs=(self.process_settings, self.nice),
+                    initargs=(self.process_settings, self.nice, os.getpid()),
                 )
             return self._processes
 
@@ -275,12 +275,13 @@ class WorkPool:
 _PROCESS_REPOSITORY = None
 
 
-def _process_start(settings_fields: dict, nice: int) -> None:
+def _process_start(settings_fields: dict, nice: int, parent: int) -> None:
     """Initializer of a worker process: lower priority, a repository on the database, and an
     end as soon as the server process is gone (its pipes stay open in the worker itself, so
     the worker would not notice otherwise)."""
     global _PROCESS_REPOSITORY
-    parent = os.getppid()
+    # ``parent``: the server process's pid, given by it (read here, getppid() would already
+    # be 1 if the server died while this process was still starting)
 
     def watch_parent():
         while os.getppid() == parent:
