@@ -92,6 +92,12 @@ def is_json_media_type(content_type: str) -> bool:
     )
 
 
+async def _unsupported(send, header: str, msg: str) -> None:
+    """415 naming the request header at fault."""
+    detail = [{"loc": ["header", header], "msg": msg, "type": "unsupported_media_type"}]
+    await _send_json(send, 415, {"detail": detail}, close=True)
+
+
 class MethodsAndMediaTypes:
     """``OPTIONS`` and ``405`` with the full ``Allow`` header of a path, and ``415`` for a
     body that is not JSON on an operation that reads JSON, or that is sent with a
@@ -166,42 +172,21 @@ class MethodsAndMediaTypes:
                 await _send_json(send, 405, {"detail": detail}, extra=allow)
                 return
             if method in ("POST", "PUT", "PATCH"):
-                encoding = ""
-                for name, value in scope.get("headers", ()):
-                    if name == b"content-encoding":
-                        encoding = value.decode("latin-1").strip()
+                headers = dict(scope.get("headers", ()))
+                encoding = headers.get(b"content-encoding", b"").decode("latin-1").strip()
+                ctype = headers.get(b"content-type", b"").decode("latin-1")
                 if encoding and encoding.lower() != "identity":
                     # bodies are read as sent; a compressed body would be parsed as garbage
                     msg = (
                         f"unsupported content encoding {encoding!r}: send the body "
                         "uncompressed (a trace upload may itself be a gzip file)"
                     )
-                    detail = [
-                        {
-                            "loc": ["header", "content-encoding"],
-                            "msg": msg,
-                            "type": "unsupported_media_type",
-                        }
-                    ]
-                    await _send_json(send, 415, {"detail": detail}, close=True)
-                    return
-            if method in ("POST", "PUT", "PATCH") and scope["path"] not in self.other_media_types:
-                ctype = ""
-                for name, value in scope.get("headers", ()):
-                    if name == b"content-type":
-                        ctype = value.decode("latin-1")
-                if ctype and not is_json_media_type(ctype):
+                    return await _unsupported(send, "content-encoding", msg)
+                json_only = scope["path"] not in self.other_media_types
+                if json_only and ctype and not is_json_media_type(ctype):
                     msg = (
                         f"unsupported content type {ctype.split(';')[0].strip()!r}: "
                         "send the body as application/json"
                     )
-                    detail = [
-                        {
-                            "loc": ["header", "content-type"],
-                            "msg": msg,
-                            "type": "unsupported_media_type",
-                        }
-                    ]
-                    await _send_json(send, 415, {"detail": detail}, close=True)
-                    return
+                    return await _unsupported(send, "content-type", msg)
         return await self.app(scope, receive, send)
