@@ -1,12 +1,14 @@
 """Planner latency with curved chargers on the shared grid, beside networkx.dijkstra_path.
 
-    python benchmarks/planner_curved.py N --json [--queries K] [--grid-script PATH]
+    python benchmarks/planner_curved.py N --json [--queries K] [--objective time|energy]
+        [--grid-script PATH]
 
 The N x N grid of the shared generator (imported by path) with its chargers replaced by a
 curved charger on every third node (node order): rated 150, 50 or 22 kW in turn, full power to
 SoC 0.5, then falling linearly to 60 % at 0.8 and to 20 % at 1.0. Time-optimal queries with a
 10 kWh battery at soc_initial 0.12, soc_min 0.10, soc_max 1.0 (most routes must charge, often
-more than once). Reports p50 / p95 / worst planner latency, how many answers say they are
+more than once); ``--objective energy`` asks for the least energy, ties broken by time,
+instead. Reports p50 / p95 / worst planner latency, how many answers say they are
 exact (and how many fell back to the grid label search at the exact search's label cap)
 and the networkx.dijkstra_path p50 on travel time over the same graph and queries,
 all measured in the same run. Numba compilation is excluded (warm-up first).
@@ -58,6 +60,9 @@ def main(argv=None) -> int:
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     ap.add_argument("--queries", type=int, default=100, help="number of queries (default 100)")
     ap.add_argument(
+        "--objective", choices=("time", "energy"), default="time", help="query objective"
+    )
+    ap.add_argument(
         "--grid-script",
         type=Path,
         default=ROOT.parent / "shared" / "bench" / "grid_network.py",
@@ -81,7 +86,13 @@ def main(argv=None) -> int:
         d["time_s"] = d["length_m"] / d["speed_mps"]
 
     def query(o, d):
-        return {"vehicle": vehicle, "battery": BATTERY, "origin": o, "destination": d}
+        return {
+            "vehicle": vehicle,
+            "battery": BATTERY,
+            "origin": o,
+            "destination": d,
+            "objective": args.objective,
+        }
 
     warm_up()
     for o, d in pairs[:3]:
@@ -117,6 +128,7 @@ def main(argv=None) -> int:
         "edges": net.n_edges,
         "chargers": len(net.chargers),
         "queries": len(pairs),
+        "objective": args.objective,
         "battery": BATTERY,
         "jit_excluded": True,
         "planner": res,
@@ -129,8 +141,9 @@ def main(argv=None) -> int:
         print(json.dumps(out, indent=2))
     else:
         print(
-            f"grid {args.n}x{args.n} curved: p50 {res['p50_ms']:.2f} ms, p95 {res['p95_ms']:.2f}"
-            f" ms, worst {res['worst_ms']:.1f} ms; networkx p50 {nx_p50:.2f} ms; "
+            f"grid {args.n}x{args.n} curved, {args.objective}: p50 {res['p50_ms']:.2f} ms, "
+            f"p95 {res['p95_ms']:.2f} ms, worst {res['worst_ms']:.1f} ms; "
+            f"networkx p50 {nx_p50:.2f} ms; "
             f"{res['exact']}/{res['feasible']} exact"
         )
     return 0

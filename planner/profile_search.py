@@ -18,7 +18,9 @@ charged yet is a single point). Then
   ``[lo - e, min(hi - e, cap)]`` cut below at the reserve (above the cap, regeneration is lost:
   the label collapses to the point ``(T(lo) + tau, cap)``) -- the reserve and the cap stay
   exact;
-* a charger ``c2`` merges its charging function exactly:
+* a charger ``c2`` merges its charging function exactly (also when the function already
+  reaches the cap: after regeneration refilled a charged battery, a faster charger here still
+  makes the SoCs below the cap sooner):
   ``T2(y) = min_{lo <= x <= min(y, hi)} T(x) + phi_c2(y) - phi_c2(x)`` on ``[lo, cap]``,
   i.e. ``T2 = phi_c2 + M`` with ``M`` the running minimum of ``h = T - phi_c2``. ``h`` is
   monotone between the points where the marginal charging powers of the two chargers are equal
@@ -51,11 +53,17 @@ Should the search queue more than :data:`MAX_PROFILE_LABELS` labels, ``overflow`
 exactness.
 
 No SoC grid, no gap bound: the least time over all walks, with any mix of constant and curved
-chargers. :func:`walk_charging` runs the same search on one fixed walk (a path network of its
+chargers. :meth:`ProfileSearch.run_energy` answers the energy objective the same way: every SoC
+of a label has drawn the same energy (a drive keeps the SoCs below the cap and drops those above
+it, and where even ``lo`` meets the cap the label collapses to that point), so a label carries
+one figure; dominance also asks for no more energy, and labels leave the queue in lexicographic
+order of (energy bound, time key): least energy, then least time among walks of that energy.
+:func:`walk_charging` runs the same search on one fixed walk (a path network of its
 positions): the least-time charging amounts on that walk, used by the energy objective's
-tie-break on time. The chosen walk is read back (the SoC at the destination is ``lo``; each
-charging piece records where its charge began) and :func:`planner.search.simulate_walk`
-replays it, the source of every reported number.
+tie-break on time should :meth:`ProfileSearch.run_energy` meet its label limit. The chosen walk
+is read back (the SoC at the destination is ``lo``; each charging piece records where its
+charge began) and :func:`planner.search.simulate_walk` replays it, the source of every reported
+number.
 """
 
 from __future__ import annotations
@@ -282,6 +290,7 @@ class ProfileSearch:
         self.o, self.d = int(o), int(d)
         self.ttg = time_to_go.tolist()
         self.need = (self.smin + energy_to_go).tolist()
+        self.etg = energy_to_go.tolist()
         self.kfast = 3600.0 / pmax if pmax > 0 else _INF
         self.ytol = 1e-12 * C
         self.n_labels = 0
@@ -405,8 +414,8 @@ class ProfileSearch:
         """The function after the charger at node ``v`` (exact merge)."""
         lo, hi, pieces, t_lo, t_hi = f
         cap = self.cap
-        if hi >= cap - self.ytol:
-            return f
+        if lo >= cap - self.ytol:
+            return f  # a point at the cap: nothing to charge
         c2 = v
         phi2 = self.phis[c2]
         phis = self.phis
@@ -662,6 +671,135 @@ class ProfileSearch:
                 seq += 1
                 heapq.heappush(heap, (gkey, seq, g, lid, k, w, dep))
         self.best_time_s = best_t
+        return best_lab if best_lab >= 0 else None
+
+    def run_energy(self):
+        """Least energy drawn, ties broken by least time; returns the best destination label
+        id or None (no feasible walk).
+
+        Every SoC of a label's function has drawn the same energy (``s_start - s + charged =
+        the edges' energies plus the regeneration lost at the cap``): a drive keeps SoCs below
+        the cap and drops those above it (the one reaching the cap exactly is no later), and
+        where even ``lo`` meets the cap the label collapses to that point, so a label carries
+        one figure ``E`` [Wh]. A label dominates another at its node if it has drawn no more
+        (within ``1e-9 C``) and dominates its function. Labels leave the queue in
+        lexicographic order of ``(E + energy_to_go, time key)``, both lower bounds on any
+        completion: the first arrival popped has the least energy ``E*``, and the search ends
+        when no open key has ``E`` within the tolerance of ``E*`` and a time key below the best
+        arrival's ``T(lo)``.
+        """
+        self.F, self.parent, self.edge, self.node, self.depth = [], [], [], [], []
+        self.E = []
+        F, parent, edge_of, drawn = self.F, self.parent, self.edge, self.E
+        node_of, depth_of = self.node, self.depth
+        at_node = {}
+        heap = []
+        best_t, best_lab, best_e = _INF, -1, _INF
+        tol_e = 1e-9 * self.C
+        ttg, need, kfast, chs, d = self.ttg, self.need, self.kfast, self.ch, self.d
+        etg = self.etg
+        dominates = self.dominates
+        drive, e, tau, indptr, out_edges, target = (
+            self.drive,
+            self.e,
+            self.tau,
+            self.out_indptr,
+            self.out_edges,
+            self.target,
+        )
+        smin, cap = self.smin, self.cap
+        seq = 0
+        popped = 0
+        s0 = self.s0
+        f0 = (s0, s0, [(s0, s0, 0.0, -1, 0.0, 0.0, -1)], 0.0, 0.0)
+        lack = need[self.o] - s0
+        if ttg[self.o] < _INF:
+            key0 = ttg[self.o] + (lack * kfast if lack > 0.0 else 0.0)
+            heap.append((etg[self.o], key0, 0, f0, 0.0, -1, -1, self.o, 0))
+        while heap:
+            ke, kt, _s, f, ef, par, edge, v, depth = heapq.heappop(heap)
+            if best_lab >= 0:
+                if ke > best_e + tol_e:
+                    break
+                if kt >= best_t - 1e-9 * (1.0 + best_t):
+                    continue
+            popped += 1
+            if popped & 255 == 0:
+                budget.check()
+            if seq > MAX_PROFILE_LABELS:
+                self.overflow = True
+                break
+            lid = len(F)
+            if v == d:
+                F.append(f)
+                parent.append(par)
+                edge_of.append(edge)
+                node_of.append(v)
+                depth_of.append(depth)
+                drawn.append(ef)
+                self.n_labels += 1
+                if best_lab < 0:
+                    best_e = ef
+                best_t, best_lab = f[3], lid
+                continue
+            here = at_node.get(v, ())
+            dominated = False
+            if chs[v] is not None:
+                for j in here:
+                    if drawn[j] <= ef + tol_e and dominates(F[j], f):
+                        dominated = True
+                        break
+                if dominated:
+                    continue
+                f = self.charge(f, v, lid)
+            for j in here:
+                if drawn[j] <= ef + tol_e and dominates(F[j], f):
+                    dominated = True
+                    break
+            if dominated:
+                continue
+            kept = [j for j in here if not (ef <= drawn[j] + tol_e and dominates(f, F[j]))]
+            kept.append(lid)
+            at_node[v] = kept
+            F.append(f)
+            parent.append(par)
+            edge_of.append(edge)
+            node_of.append(v)
+            depth_of.append(depth)
+            drawn.append(ef)
+            self.n_labels += 1
+            self.n_pop += 1
+            dep = depth + 1
+            lo, hi, t_lo = f[0], f[1], f[3]
+            for i in range(indptr[v], indptr[v + 1]):
+                k = out_edges[i]
+                ek = e[k]
+                if hi - ek < smin:
+                    continue
+                w = target[k]
+                # the energy drawn on the edge: all of it, or, where even lo meets the cap,
+                # down to the cap
+                eg = ef + (lo - cap if lo - ek >= cap else ek)
+                kge = eg + etg[w]
+                if best_lab >= 0:
+                    if kge > best_e + tol_e:
+                        continue
+                    thr = best_t - 1e-9 * (1.0 + best_t)
+                    lack = need[w] - (lo - ek)
+                    pre = t_lo + tau[k] + ttg[w] + (lack * kfast if lack > 0.0 else 0.0)
+                    if pre >= thr:
+                        continue
+                g = drive(f, k)
+                if g is None:
+                    continue
+                lack = need[w] - g[0]
+                gkey = g[3] + ttg[w] + (lack * kfast if lack > 0.0 else 0.0)
+                if gkey == _INF or (best_lab >= 0 and gkey >= thr):
+                    continue
+                seq += 1
+                heapq.heappush(heap, (kge, gkey, seq, g, eg, lid, k, w, dep))
+        self.best_time_s = best_t
+        self.best_energy_wh = best_e
         return best_lab if best_lab >= 0 else None
 
     def walk_of(self, lab):

@@ -54,13 +54,14 @@ Only if that search met its label limit would the label search of this module an
 stops split on a grid of ``CURVE_SPLITS`` steps of the usable window (the time then within
 ``n_switch * (soc_max - soc_min) * C / CURVE_SPLITS * (3600/P_low - 3600/P_high)`` of the
 optimum, ``n_switch`` the optimum's number of consecutive curved stop pairs), and its
-``reason`` says that. The energy objective is exact with any chargers (charging draws no
-energy). With curved stops, its tie-break on time is then made exact on the chosen walk: the
-least-time charging of that walk (``planner.profile_search.walk_charging``, charging function
-propagation along it) replaces the grid split whenever it draws no more energy (it could draw
-more only through cap losses), and the ``reason`` says so; the choice between different walks of
-equal energy still compares grid splits. Where the exact split would draw more energy, the grid
-split stays and the ``reason`` names the grid.
+``reason`` says that. The energy objective is exact with any chargers in its energy (charging
+draws no energy). With curved chargers its tie-break on time is exact too: least energy, then
+least time over every walk of that energy, by the same charging function propagation with the
+energy drawn carried on each label (``ProfileSearch.run_energy``), and the ``reason`` says so.
+Only if that search met its label limit would this module's label search answer; the charging
+on its walk is then replaced by that walk's least-time charging
+(``planner.profile_search.walk_charging``) when that draws no more energy, and the ``reason``
+names the grid, because the choice between walks of equal energy compared grid splits.
 
 Jobs
 ----
@@ -1325,6 +1326,24 @@ def _plan_indexed(net, e, tau, chargers, battery, o, d, objective, engine):
             edges, stops = ps.walk_of(lab)
             sim = _repair_and_simulate(net, e, tau, chargers, battery, edges, stops)
             return sim, "time-optimal (exact: charging functions propagated over curved chargers)"
+    if found is None and objective == "energy" and _has_curves(chargers):
+        # curved chargers: least energy, then least time over every walk of that energy, by
+        # charging function propagation with the drawn energy on each label
+        if search.energy_to_go is None or search.energy_bounds_partial:
+            search.prepare_energy()
+        ps = ProfileSearch(
+            net, e, tau, chargers, battery, o, d, search.time_to_go, search.energy_to_go
+        )
+        lab = ps.run_energy()
+        if not ps.overflow:
+            if lab is None:
+                return _infeasible_energy(net, e, chargers, battery, o, d, None)
+            edges, stops = ps.walk_of(lab)
+            sim = _repair_and_simulate(net, e, tau, chargers, battery, edges, stops)
+            return sim, (
+                "energy-optimal (exact: least energy, then least time over every walk of that "
+                "energy; charging functions propagated over curved chargers)"
+            )
     if found is None:
         if search.energy_to_go is None or search.energy_bounds_partial:
             search.prepare_energy()
