@@ -561,117 +561,13 @@ class ProfileSearch:
 
     # ------------------------------------------------------------------ search
     def run(self):
-        """Search; returns the best destination label id or None (no feasible walk)."""
-        self.F, self.parent, self.edge, self.node, self.depth = [], [], [], [], []
-        F, parent, edge_of = self.F, self.parent, self.edge
-        node_of, depth_of = self.node, self.depth
-        alive = []
-        at_node = {}  # node -> ids of its live (settled) labels
-        heap = []
-        best_t, best_lab = _INF, -1
-        ttg, need, kfast, chs, d = self.ttg, self.need, self.kfast, self.ch, self.d
-        dominates = self.dominates
-        drive, e, tau, indptr, out_edges, target = (
-            self.drive,
-            self.e,
-            self.tau,
-            self.out_indptr,
-            self.out_edges,
-            self.target,
-        )
-        smin = self.smin
-        seq = 0  # labels queued
-        popped = 0
-        s0 = self.s0
-        f0 = (s0, s0, [(s0, s0, 0.0, -1, 0.0, 0.0, -1)], 0.0, 0.0)
-        lack = need[self.o] - s0
-        if ttg[self.o] < _INF:
-            key0 = ttg[self.o] + (lack * kfast if lack > 0.0 else 0.0)
-            heap.append((key0, 0, f0, -1, -1, self.o, 0))
-        while heap:
-            key, _s, f, par, edge, v, depth = heapq.heappop(heap)
-            if key >= best_t - 1e-9 * (1.0 + best_t):
-                break
-            popped += 1
-            if popped & 255 == 0:
-                budget.check()
-            if seq > MAX_PROFILE_LABELS:
-                self.overflow = True
-                break
-            lid = len(F)
-            if v == d:
-                # the first arrival popped is the least T(lo)
-                F.append(f)
-                parent.append(par)
-                edge_of.append(edge)
-                node_of.append(v)
-                depth_of.append(depth)
-                alive.append(False)
-                self.n_labels += 1
-                best_t, best_lab = f[3], lid
-                continue
-            # a queued label is merged and compared only now: one whose key reaches the best
-            # arrival never is
-            here = at_node.get(v, ())
-            dominated = False
-            if chs[v] is not None:
-                # a label that dominates f before the merge dominates its merge too (the
-                # labels kept here are merged already, and merging preserves dominance)
-                for j in here:
-                    if dominates(F[j], f):
-                        dominated = True
-                        break
-                if dominated:
-                    continue
-                f = self.charge(f, v, lid)
-            for j in here:
-                if dominates(F[j], f):
-                    dominated = True
-                    break
-            if dominated:
-                continue
-            kept = []
-            for j in here:
-                if dominates(f, F[j]):
-                    alive[j] = False
-                else:
-                    kept.append(j)
-            kept.append(lid)
-            at_node[v] = kept
-            F.append(f)
-            parent.append(par)
-            edge_of.append(edge)
-            node_of.append(v)
-            depth_of.append(depth)
-            alive.append(True)
-            self.n_labels += 1
-            self.n_pop += 1
-            dep = depth + 1
-            lo, hi, t_lo = f[0], f[1], f[3]
-            for i in range(indptr[v], indptr[v + 1]):
-                k = out_edges[i]
-                ek = e[k]
-                if hi - ek < smin:
-                    continue  # the reserve cannot be held on this edge
-                # a lower bound of the key of the driven label (T rises at least at the
-                # fastest charging rate where the reserve cuts it): skip before driving
-                w = target[k]
-                thr = best_t - 1e-9 * (1.0 + best_t) if best_t < _INF else _INF
-                lack = need[w] - (lo - ek)
-                pre = t_lo + tau[k] + ttg[w] + (lack * kfast if lack > 0.0 else 0.0)
-                if pre >= thr:
-                    continue
-                g = drive(f, k)
-                if g is None:
-                    continue
-                lack = need[w] - g[0]
-                gkey = g[3] + ttg[w] + (lack * kfast if lack > 0.0 else 0.0)
-                if gkey >= thr:
-                    continue
-                seq += 1
-                heapq.heappush(heap, (gkey, seq, g, lid, k, w, dep))
-        self.best_time_s = best_t
-        return best_lab if best_lab >= 0 else None
+        """Least time; returns the best destination label id or None (no feasible walk).
+
+        Labels leave the queue in order of their time key (``T(lo)`` plus the time to go and
+        the fastest charging of the energy still lacking, a lower bound on any completion):
+        the first arrival popped is the least ``T(lo)``.
+        """
+        return self._search(by_energy=False)
 
     def run_energy(self):
         """Least energy drawn, ties broken by least time; returns the best destination label
@@ -688,14 +584,22 @@ class ProfileSearch:
         when no open key has ``E`` within the tolerance of ``E*`` and a time key below the best
         arrival's ``T(lo)``.
         """
+        return self._search(by_energy=True)
+
+    def _search(self, by_energy):
+        """The label-setting loop of :meth:`run` and :meth:`run_energy`.
+
+        Without ``by_energy`` every label ranks and dominates as if it had drawn nothing
+        (energy key 0, tolerance infinite), so the queue is ordered by the time key alone.
+        """
         self.F, self.parent, self.edge, self.node, self.depth = [], [], [], [], []
         self.E = []
         F, parent, edge_of, drawn = self.F, self.parent, self.edge, self.E
         node_of, depth_of = self.node, self.depth
-        at_node = {}
+        at_node = {}  # node -> ids of its live (settled) labels
         heap = []
         best_t, best_lab, best_e = _INF, -1, _INF
-        tol_e = 1e-9 * self.C
+        tol_e = 1e-9 * self.C if by_energy else _INF
         ttg, need, kfast, chs, d = self.ttg, self.need, self.kfast, self.ch, self.d
         etg = self.etg
         dominates = self.dominates
@@ -708,21 +612,24 @@ class ProfileSearch:
             self.target,
         )
         smin, cap = self.smin, self.cap
-        seq = 0
+        seq = 0  # labels queued
         popped = 0
         s0 = self.s0
         f0 = (s0, s0, [(s0, s0, 0.0, -1, 0.0, 0.0, -1)], 0.0, 0.0)
         lack = need[self.o] - s0
         if ttg[self.o] < _INF:
             key0 = ttg[self.o] + (lack * kfast if lack > 0.0 else 0.0)
-            heap.append((etg[self.o], key0, 0, f0, 0.0, -1, -1, self.o, 0))
+            heap.append((etg[self.o] if by_energy else 0.0, key0, 0, f0, 0.0, -1, -1, self.o, 0))
+        thr = _INF  # time keys at or above it cannot beat the best arrival
         while heap:
             ke, kt, _s, f, ef, par, edge, v, depth = heapq.heappop(heap)
             if best_lab >= 0:
                 if ke > best_e + tol_e:
                     break
-                if kt >= best_t - 1e-9 * (1.0 + best_t):
-                    continue
+                if kt >= thr:
+                    if by_energy:
+                        continue
+                    break  # by time alone, every key still queued is as late
             popped += 1
             if popped & 255 == 0:
                 budget.check()
@@ -741,10 +648,15 @@ class ProfileSearch:
                 if best_lab < 0:
                     best_e = ef
                 best_t, best_lab = f[3], lid
+                thr = best_t - 1e-9 * (1.0 + best_t)
                 continue
+            # a queued label is merged and compared only now: one whose key reaches the best
+            # arrival never is
             here = at_node.get(v, ())
             dominated = False
             if chs[v] is not None:
+                # a label that dominates f before the merge dominates its merge too (the
+                # labels kept here are merged already, and merging preserves dominance)
                 for j in here:
                     if drawn[j] <= ef + tol_e and dominates(F[j], f):
                         dominated = True
@@ -775,31 +687,34 @@ class ProfileSearch:
                 k = out_edges[i]
                 ek = e[k]
                 if hi - ek < smin:
-                    continue
+                    continue  # the reserve cannot be held on this edge
                 w = target[k]
-                # the energy drawn on the edge: all of it, or, where even lo meets the cap,
-                # down to the cap
-                eg = ef + (lo - cap if lo - ek >= cap else ek)
-                kge = eg + etg[w]
-                if best_lab >= 0:
+                if by_energy:
+                    # the energy drawn on the edge: all of it, or, where even lo meets the
+                    # cap, down to the cap
+                    eg = ef + (lo - cap if lo - ek >= cap else ek)
+                    kge = eg + etg[w]
                     if kge > best_e + tol_e:
                         continue
-                    thr = best_t - 1e-9 * (1.0 + best_t)
-                    lack = need[w] - (lo - ek)
-                    pre = t_lo + tau[k] + ttg[w] + (lack * kfast if lack > 0.0 else 0.0)
-                    if pre >= thr:
-                        continue
+                else:
+                    eg = kge = 0.0
+                # a lower bound of the time key of the driven label (T rises at least at the
+                # fastest charging rate where the reserve cuts it): skip before driving
+                lack = need[w] - (lo - ek)
+                pre = t_lo + tau[k] + ttg[w] + (lack * kfast if lack > 0.0 else 0.0)
+                if pre >= thr:
+                    continue
                 g = drive(f, k)
                 if g is None:
                     continue
                 lack = need[w] - g[0]
                 gkey = g[3] + ttg[w] + (lack * kfast if lack > 0.0 else 0.0)
-                if gkey == _INF or (best_lab >= 0 and gkey >= thr):
+                if gkey >= thr:
                     continue
                 seq += 1
                 heapq.heappush(heap, (kge, gkey, seq, g, eg, lid, k, w, dep))
         self.best_time_s = best_t
-        self.best_energy_wh = best_e
+        self.best_energy_wh = best_e if by_energy else None
         return best_lab if best_lab >= 0 else None
 
     def walk_of(self, lab):
