@@ -237,6 +237,82 @@ def _jacobian(x, v, idx, n_terrain):
     return J
 
 
+def _check_fit_options(max_nfev, confidence) -> None:
+    if isinstance(max_nfev, bool) or not isinstance(max_nfev, (int, np.integer)) or max_nfev < 1:
+        raise ValueError(f"max_nfev must be a positive integer, got {max_nfev!r}")
+    if not 0 < confidence < 1:
+        raise ValueError(f"confidence must be in (0, 1), got {confidence!r}")
+
+
+def _least_squares(fun, jac, x0, lower, max_nfev):
+    """Trust-region reflective least squares from ``x0``, bounded below by ``lower``."""
+    import scipy.optimize
+
+    return scipy.optimize.least_squares(
+        fun,
+        x0,
+        jac=jac,
+        bounds=(lower, np.full(len(x0), np.inf)),
+        method="trf",
+        x_scale="jac",
+        xtol=1e-15,
+        ftol=1e-15,
+        gtol=1e-15,
+        max_nfev=int(max_nfev),
+    )
+
+
+def _wald(J, r, dof, confidence, absolute_sigma=False):
+    """Covariance of the fitted parameters and the quantile of their Wald intervals.
+
+    ``cov = (J^T J)^{-1}`` with a normal quantile when the weights are absolute, else
+    ``cov = s^2 (J^T J)^{-1}``, ``s^2 = r^T r / dof``, with Student's t quantile at ``dof``
+    degrees of freedom; without degrees of freedom both are infinite.
+    """
+    import scipy.stats
+
+    if absolute_sigma:
+        return np.linalg.inv(J.T @ J), float(scipy.stats.norm.ppf(0.5 + confidence / 2))
+    if dof > 0:
+        cov = np.linalg.inv(J.T @ J) * float(r @ r) / dof
+        return cov, float(scipy.stats.t.ppf(0.5 + confidence / 2, dof))
+    n = J.shape[1]
+    return np.full((n, n), np.inf), math.inf
+
+
+def _result(x, cov, quantile, labels, residuals, message, dof, confidence, fixed=None):
+    """The :class:`IdentificationResult` of parameters ``x = (Km, Kv, Kt...)``: intervals
+    ``x -/+ quantile * se`` (``Km`` and ``Kv`` cut at 0), a point for a fixed parameter."""
+    fixed = fixed or {}
+    names = ("Km", "Kv", *(f"Kt[{t}]" for t in labels))
+    se = np.sqrt(np.diag(cov))
+    intervals = {}
+    for k, name in enumerate(names):
+        if name in fixed:
+            intervals[name] = (fixed[name], fixed[name])
+            continue
+        half = quantile * se[k]
+        lo, hi = x[k] - half, x[k] + half
+        if k < 2:
+            lo = max(lo, 0.0)
+        intervals[name] = (float(lo), float(hi))
+    return IdentificationResult(
+        Km=float(x[0]),
+        Kv=float(x[1]),
+        Kt={t: float(x[2 + k]) for k, t in enumerate(labels)},
+        residuals_w=residuals,
+        rmse_w=float(np.sqrt(np.mean(residuals**2))),
+        confidence_intervals=intervals,
+        covariance=cov,
+        parameter_names=names,
+        message=message,
+        standard_errors={name: float(se[k]) for k, name in enumerate(names)},
+        dof=dof,
+        confidence=float(confidence),
+        fixed=dict(fixed),
+    )
+
+
 def _initial_guesses(v, p, idx, n_terrain, initial, labels):
     if initial is not None:
         if isinstance(initial, TractiveModel):
@@ -328,9 +404,6 @@ def identify_parameters(
         If the optimiser fails or the parameters are not identifiable from the trials
         (singular Jacobian, e.g. a single speed per terrain).
     """
-    import scipy.optimize
-    import scipy.stats
-
     v, p, labels, idx = _trials(mean_speed_mps, mean_power_w, terrain, shared=("Km", "Kv"))
     n = v.shape[0]
     n_terrain = len(labels)
@@ -343,10 +416,7 @@ def identify_parameters(
             raise ValueError(f"power_std_w has {w.shape[0]} values but there are {n} trials")
         if np.any(w <= 0):
             raise ValueError("power_std_w must be positive")
-    if isinstance(max_nfev, bool) or not isinstance(max_nfev, (int, np.integer)) or max_nfev < 1:
-        raise ValueError(f"max_nfev must be a positive integer, got {max_nfev!r}")
-    if not 0 < confidence < 1:
-        raise ValueError(f"confidence must be in (0, 1), got {confidence!r}")
+    _check_fit_options(max_nfev, confidence)
 
     def fun(x):
         budget.check()  # a caller's time budget (energy_model.budget.within) stops the fit
@@ -357,25 +427,13 @@ def identify_parameters(
 
     lower = np.full(n_par, -np.inf)
     lower[:2] = 0.0
-    upper = np.full(n_par, np.inf)
     best = None
     messages = []
     for x0 in _initial_guesses(v, p, idx, n_terrain, initial, labels):
         x0 = np.array(x0, dtype=float)
         x0[:2] = np.maximum(x0[:2], 0.0)
         try:
-            sol = scipy.optimize.least_squares(
-                fun,
-                x0,
-                jac=jac,
-                bounds=(lower, upper),
-                method="trf",
-                x_scale="jac",
-                xtol=1e-15,
-                ftol=1e-15,
-                gtol=1e-15,
-                max_nfev=int(max_nfev),
-            )
+            sol = _least_squares(fun, jac, x0, lower, max_nfev)
         except (ValueError, np.linalg.LinAlgError) as exc:
             messages.append(str(exc))
             continue
@@ -399,27 +457,10 @@ def identify_parameters(
             best.message,
             reason="singular",
         )
-    r_weighted = fun(x)
     dof = n - n_par
+    cov, quantile = _wald(J, fun(x), dof, confidence, absolute_sigma)
     names = ("Km", "Kv", *(f"Kt[{t}]" for t in labels))
-    jtj_inv = np.linalg.inv(J.T @ J)
-    if absolute_sigma:
-        cov = jtj_inv
-        quantile = float(scipy.stats.norm.ppf(0.5 + confidence / 2))
-    elif dof > 0:
-        cov = jtj_inv * float(r_weighted @ r_weighted) / dof
-        quantile = float(scipy.stats.t.ppf(0.5 + confidence / 2, dof))
-    else:
-        cov = np.full((n_par, n_par), np.inf)
-        quantile = math.inf
     se = np.sqrt(np.diag(cov))
-    intervals = {}
-    for k, name in enumerate(names):
-        half = quantile * se[k]
-        lo, hi = x[k] - half, x[k] + half
-        if k < 2:
-            lo = max(lo, 0.0)
-        intervals[name] = (float(lo), float(hi))
     message = best.message
     active = [names[k] for k in range(2) if best.active_mask[k] != 0]
     if active:
@@ -437,20 +478,7 @@ def identify_parameters(
     if dof == 0 and not absolute_sigma:
         message += " (no residual degrees of freedom: intervals are unbounded)"
     residuals = _residual_parts(x, v, idx)[0] - p
-    return IdentificationResult(
-        Km=float(x[0]),
-        Kv=float(x[1]),
-        Kt={t: float(x[2 + k]) for k, t in enumerate(labels)},
-        residuals_w=residuals,
-        rmse_w=float(np.sqrt(np.mean(residuals**2))),
-        confidence_intervals=intervals,
-        covariance=cov,
-        parameter_names=names,
-        message=message,
-        standard_errors={name: float(se[k]) for k, name in enumerate(names)},
-        dof=dof,
-        confidence=float(confidence),
-    )
+    return _result(x, cov, quantile, labels, residuals, message, dof, confidence)
 
 
 def fit_at_fixed_km(
@@ -502,9 +530,6 @@ def fit_at_fixed_km(
         If the optimiser fails or ``Kv`` and the ``Kt`` cannot be separated (one speed per
         terrain: singular Jacobian).
     """
-    import scipy.optimize
-    import scipy.stats
-
     try:
         km = float(km)
     except (TypeError, ValueError):
@@ -512,10 +537,7 @@ def fit_at_fixed_km(
     if not math.isfinite(km) or km < 0:
         raise ValueError(f"km must be finite and non-negative [W/N^2], got {km!r}")
     v, p, labels, idx = _trials(mean_speed_mps, mean_power_w, terrain, shared=("Kv",))
-    if isinstance(max_nfev, bool) or not isinstance(max_nfev, (int, np.integer)) or max_nfev < 1:
-        raise ValueError(f"max_nfev must be a positive integer, got {max_nfev!r}")
-    if not 0 < confidence < 1:
-        raise ValueError(f"confidence must be in (0, 1), got {confidence!r}")
+    _check_fit_options(max_nfev, confidence)
     n = v.shape[0]
     n_terrain = len(labels)
     n_fit = 1 + n_terrain
@@ -543,18 +565,7 @@ def fit_at_fixed_km(
     lower = np.full(n_fit, -np.inf)
     lower[0] = 0.0
     try:
-        sol = scipy.optimize.least_squares(
-            fun,
-            y0,
-            jac=jac,
-            bounds=(lower, np.full(n_fit, np.inf)),
-            method="trf",
-            x_scale="jac",
-            xtol=1e-15,
-            ftol=1e-15,
-            gtol=1e-15,
-            max_nfev=int(max_nfev),
-        )
+        sol = _least_squares(fun, jac, y0, lower, max_nfev)
     except (ValueError, np.linalg.LinAlgError) as exc:
         raise IdentificationError(f"fit at fixed Km = {km:.6g} W/N^2 failed", str(exc)) from None
     if sol.status <= 0 or not np.all(np.isfinite(sol.x)):
@@ -571,45 +582,16 @@ def fit_at_fixed_km(
         )
     r = fun(y)
     dof = n - n_fit
-    if dof > 0:
-        cov_fit = np.linalg.inv(J.T @ J) * float(r @ r) / dof
-        quantile = float(scipy.stats.t.ppf(0.5 + confidence / 2, dof))
-    else:
-        cov_fit = np.full((n_fit, n_fit), np.inf)
-        quantile = math.inf
+    cov_fit, quantile = _wald(J, r, dof, confidence)
     cov = np.zeros((n_fit + 1, n_fit + 1))
     cov[1:, 1:] = cov_fit
-    x = full(y)
-    names = ("Km", "Kv", *(f"Kt[{t}]" for t in labels))
-    se = np.sqrt(np.diag(cov))
-    intervals = {"Km": (km, km)}
-    for k in range(1, n_fit + 1):
-        half = quantile * se[k]
-        lo, hi = x[k] - half, x[k] + half
-        if k == 1:
-            lo = max(lo, 0.0)
-        intervals[names[k]] = (float(lo), float(hi))
     message = sol.message
     if sol.active_mask[0] != 0:
         message += " (at the bound 0: Kv; its interval is one-sided)"
     message += f" (Km fixed at {km:.6g} W/N^2, not fitted)"
     if dof == 0:
         message += " (no residual degrees of freedom: intervals are unbounded)"
-    return IdentificationResult(
-        Km=km,
-        Kv=float(x[1]),
-        Kt={t: float(x[2 + k]) for k, t in enumerate(labels)},
-        residuals_w=r,
-        rmse_w=float(np.sqrt(np.mean(r**2))),
-        confidence_intervals=intervals,
-        covariance=cov,
-        parameter_names=names,
-        message=message,
-        standard_errors={name: float(se[k]) for k, name in enumerate(names)},
-        dof=dof,
-        confidence=float(confidence),
-        fixed={"Km": km},
-    )
+    return _result(full(y), cov, quantile, labels, r, message, dof, confidence, {"Km": km})
 
 
 @dataclass(frozen=True)
