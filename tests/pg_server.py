@@ -25,7 +25,6 @@ import glob
 import os
 import pwd
 import shutil
-import socket
 import subprocess
 import tempfile
 import time
@@ -33,6 +32,8 @@ import uuid
 from pathlib import Path
 
 import pytest
+
+from tests.live_server import free_port
 
 __all__ = ["PgServer", "find_bin_dir", "pg_server", "pg_url", "require_postgres"]
 
@@ -60,13 +61,6 @@ def find_bin_dir() -> Path | None:
 def require_postgres() -> bool:
     """Whether a missing server must fail the tests (``EVPLAN_REQUIRE_POSTGRES=1``)."""
     return os.environ.get("EVPLAN_REQUIRE_POSTGRES", "") not in ("", "0", "false")
-
-
-def free_port() -> int:
-    """A TCP port on 127.0.0.1 that was free a moment ago."""
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 class PgServer:

@@ -4,12 +4,7 @@ database passes ``PRAGMA integrity_check``."""
 
 from __future__ import annotations
 
-import os
-import signal
-import socket
 import sqlite3
-import subprocess
-import sys
 import threading
 import time
 from pathlib import Path
@@ -18,40 +13,21 @@ import httpx
 import pytest
 
 from tests.api.test_app import vehicle
+from tests.live_server import ServeProcess, server_env
 
-ROOT = Path(__file__).resolve().parents[2]
 ROUNDS = 3
 CLIENTS = 4
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _serve(db: Path) -> tuple[subprocess.Popen, str]:
-    port = _free_port()
-    cmd = [sys.executable, "-m", "api.cli", "serve", "--host", "127.0.0.1", "--port", str(port)]
-    cmd += ["--db", str(db), "--log-level", "warning", "--no-access-log"]
-    env = {**os.environ, "EVPLAN_WARM_UP": "false"}
-    proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stderr=subprocess.DEVNULL)
-    url = f"http://127.0.0.1:{port}"
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline:
-        try:
-            if httpx.get(url + "/healthz", timeout=1).status_code == 200:
-                return proc, url
-        except httpx.HTTPError:
-            time.sleep(0.05)
-    proc.kill()
-    raise RuntimeError("evplan serve did not start")
+def _serve(db: Path) -> ServeProcess:
+    return ServeProcess(db, server_env(EVPLAN_WARM_UP="false"), args=["--no-access-log"])
 
 
 @pytest.mark.parametrize("round_", range(ROUNDS))
 def test_kill_9_during_writes_loses_no_acknowledged_write(tmp_path, round_):
     db = tmp_path / "evplan.sqlite3"
-    proc, url = _serve(db)
+    srv = _serve(db)
+    url = srv.url
     acknowledged: dict[str, float] = {}
     lock = threading.Lock()
     stop = threading.Event()
@@ -77,8 +53,7 @@ def test_kill_9_during_writes_loses_no_acknowledged_write(tmp_path, round_):
     deadline = time.monotonic() + 30
     while len(acknowledged) < 20 * (round_ + 1) and time.monotonic() < deadline:
         time.sleep(0.01)
-    os.kill(proc.pid, signal.SIGKILL)  # mid-write: the clients are still sending
-    proc.wait(10)
+    srv.kill()  # mid-write: the clients are still sending
     stop.set()
     for th in threads:
         th.join(10)
@@ -86,9 +61,9 @@ def test_kill_9_during_writes_loses_no_acknowledged_write(tmp_path, round_):
 
     with sqlite3.connect(db) as conn:
         assert conn.execute("PRAGMA integrity_check").fetchone() == ("ok",)
-    proc, url = _serve(db)
+    srv = _serve(db)
     try:
-        with httpx.Client(base_url=url, timeout=10) as c:
+        with httpx.Client(base_url=srv.url, timeout=10) as c:
             for doc_id, mass in acknowledged.items():
                 r = c.get(f"/v1/vehicles/{doc_id}")
                 assert r.status_code == 200, (doc_id, r.text)
@@ -97,7 +72,6 @@ def test_kill_9_during_writes_loses_no_acknowledged_write(tmp_path, round_):
             assert total >= len(acknowledged)  # at most the writes in flight are extra
             assert total <= len(acknowledged) + CLIENTS
     finally:
-        proc.terminate()
-        proc.wait(20)
+        srv.stop()
     with sqlite3.connect(db) as conn:
         assert conn.execute("PRAGMA integrity_check").fetchone() == ("ok",)

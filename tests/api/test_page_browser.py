@@ -77,8 +77,7 @@ class Server(ServeProcess):
     """``evplan serve`` on loopback in a subprocess, with a SQLite file."""
 
     def __init__(self, db: Path):
-        env = {k: v for k, v in os.environ.items() if not k.startswith("EVPLAN_")}
-        super().__init__(db, env, deadline_s=90.0)
+        super().__init__(db, deadline_s=90.0)
 
 
 @pytest.fixture(scope="module")

@@ -19,55 +19,22 @@ from pathlib import Path
 import httpx
 import pytest
 
-from tests.pg_server import free_port, server_or_skip
+from tests.live_server import ServeProcess, free_port
+from tests.pg_server import server_or_skip
 
 ROOT = Path(__file__).resolve().parents[2]
 
 
-class Instance:
-    """``evplan serve --db URL`` in a subprocess on a free loopback port."""
+class Instance(ServeProcess):
+    """``evplan serve --db URL`` in a subprocess on a free loopback port, with a client."""
 
     def __init__(self, db_url: str):
-        self.port = free_port()
-        self.url = f"http://127.0.0.1:{self.port}"
-        env = {k: v for k, v in os.environ.items() if not k.startswith("EVPLAN_")}
-        cmd = [sys.executable, "-m", "api.cli", "serve", "--host", "127.0.0.1"]
-        cmd += ["--port", str(self.port), "--db", db_url, "--log-level", "warning"]
-        self.proc = subprocess.Popen(
-            cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT
-        )
-        deadline = time.monotonic() + 90
-        while True:
-            if self.proc.poll() is not None:
-                out = self.proc.stdout.read().decode(errors="replace")
-                raise RuntimeError(f"evplan serve exited with {self.proc.returncode}:\n{out}")
-            try:
-                if httpx.get(self.url + "/healthz", timeout=2).status_code == 200:
-                    break
-            except httpx.TransportError:
-                pass
-            if time.monotonic() > deadline:
-                self.stop()
-                raise RuntimeError("evplan serve did not answer /healthz within 90 s")
-            time.sleep(0.1)
+        super().__init__(db_url, deadline_s=90.0)
         self.client = httpx.Client(base_url=self.url, timeout=30)
 
-    def kill(self) -> None:
-        """``kill -9``: no shutdown of any kind."""
-        self.proc.kill()
-        self.proc.wait(10)
-
     def stop(self) -> None:
-        if getattr(self, "client", None) is not None:
-            self.client.close()
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(20)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(10)
-        self.proc.stdout.close()
+        self.client.close()
+        super().stop()
 
 
 def vehicle(mass_kg: float = 3200.0) -> dict:

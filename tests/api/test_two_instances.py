@@ -4,10 +4,6 @@ the other's caches (parsed vehicles, loaded networks) follow the stored version.
 
 from __future__ import annotations
 
-import os
-import socket
-import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -15,50 +11,34 @@ import httpx
 import pytest
 
 from tests.api.test_app import small_network, vehicle
+from tests.live_server import ServeProcess, server_env
 
-ROOT = Path(__file__).resolve().parents[2]
 ROUTE = {"network_id": "n", "vehicle_id": "v", "origin": "A", "destination": "F"}
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _serve(db: Path) -> tuple[subprocess.Popen, str]:
-    port = _free_port()
-    cmd = [sys.executable, "-m", "api.cli", "serve", "--host", "127.0.0.1", "--port", str(port)]
-    cmd += ["--db", str(db), "--log-level", "warning", "--no-access-log"]
-    env = {**os.environ, "EVPLAN_WARM_UP": "false"}
-    proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stderr=subprocess.DEVNULL)
-    url = f"http://127.0.0.1:{port}"
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline:
-        try:
-            if httpx.get(url + "/healthz", timeout=1).status_code == 200:
-                return proc, url
-        except httpx.HTTPError:
-            time.sleep(0.05)
-    proc.kill()
-    raise RuntimeError("evplan serve did not start")
+def _serve(db: Path, *args: str) -> ServeProcess:
+    env = server_env(EVPLAN_WARM_UP="false")
+    return ServeProcess(db, env, deadline_s=90.0, args=["--no-access-log", *args])
 
 
 @pytest.fixture
 def pair(tmp_path):
     db = tmp_path / "shared.sqlite3"
-    a, url_a = _serve(db)
-    b, url_b = _serve(db)
+    a = _serve(db)
+    try:
+        b = _serve(db)
+    except BaseException:
+        a.stop()
+        raise
     try:
         with (
-            httpx.Client(base_url=url_a, timeout=30) as ca,
-            httpx.Client(base_url=url_b, timeout=30) as cb,
+            httpx.Client(base_url=a.url, timeout=30) as ca,
+            httpx.Client(base_url=b.url, timeout=30) as cb,
         ):
             yield ca, cb
     finally:
-        for p in (a, b):
-            p.terminate()
-            p.wait(20)
+        a.stop()
+        b.stop()
 
 
 def test_a_write_through_one_is_read_and_planned_through_the_other(pair):
@@ -118,26 +98,9 @@ def _read_through_each(url: str, path: str, instances: int, tries: int = 400) ->
 def test_serve_workers_2_reads_one_workers_write_through_the_other(tmp_path):
     """``evplan serve --workers 2``: two processes on one port and one database file; a
     write answered by one is read by the other, and both caches follow the stored version."""
-    from tests.live_server import free_port
-
-    port = free_port()
-    url = f"http://127.0.0.1:{port}"
-    cmd = [sys.executable, "-m", "api.cli", "serve", "--host", "127.0.0.1", "--port", str(port)]
-    cmd += ["--db", str(tmp_path / "evplan.sqlite3"), "--workers", "2"]
-    cmd += ["--log-level", "warning", "--no-access-log"]
-    env = {**os.environ, "EVPLAN_WARM_UP": "false"}
-    proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stderr=subprocess.DEVNULL)
+    srv = _serve(tmp_path / "evplan.sqlite3", "--workers", "2")
+    url = srv.url
     try:
-        deadline = time.monotonic() + 90
-        while True:
-            try:
-                if httpx.get(url + "/healthz", timeout=1).status_code == 200:
-                    break
-            except httpx.HTTPError:
-                pass
-            assert proc.poll() is None, "evplan serve --workers 2 exited"
-            assert time.monotonic() < deadline, "evplan serve --workers 2 did not start"
-            time.sleep(0.1)
         seen = _instances_answering(url, 2)
         assert len(seen) == 2, f"only {list(seen)} answered"
 
@@ -176,5 +139,4 @@ def test_serve_workers_2_reads_one_workers_write_through_the_other(tmp_path):
         assert all(e > base for e in after.values())
         assert len(set(after.values())) == 1
     finally:
-        proc.terminate()
-        proc.wait(30)
+        srv.stop()
