@@ -258,15 +258,18 @@ class WorkPool:
         raise RuntimeError(f"the computation failed in its worker process: {value}")
 
     def shutdown(self) -> None:
-        """Cancel queued computations (running ones finish in their threads and processes);
-        a later :meth:`run` starts a new set of threads and processes."""
+        """Cancel queued computations (running ones finish in their threads and processes,
+        within their budgets) and wait for the worker processes to end, so that they leave
+        nothing behind (an exit that did not wait left their semaphores to the resource
+        tracker, which warned of them); a later :meth:`run` starts a new set of threads and
+        processes."""
         with self._lock:
             executor, self._executor = self._executor, None
             processes, self._processes = self._processes, None
         if executor is not None:
             executor.shutdown(wait=False, cancel_futures=True)
         if processes is not None:
-            processes.shutdown(wait=False, cancel_futures=True)
+            processes.shutdown(wait=True, cancel_futures=True)
 
 
 # --------------------------------------------------------------------------------------------

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import os
+import signal
+import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -10,7 +12,14 @@ import httpx
 import pytest
 
 from energy_model.vehicle import Vehicle
-from tests.api.test_app import line_drive, line_network, one_terrain, small_network, vehicle
+from tests.api.test_app import (
+    line_drive,
+    line_network,
+    one_terrain,
+    small_network,
+    straight_trace,
+    vehicle,
+)
 from tests.live_server import ServeProcess
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -67,6 +76,56 @@ def test_serve_write_restart_read_back(db):
             assert doc["version"] == 1 and len(doc["network"]["edges"]) == 14
             again = c.post("/v1/routes", json=query)
             assert again.json() == first.json()
+    finally:
+        server.stop()
+
+
+def _children(pid: int) -> list[int]:
+    """Processes whose parent is ``pid`` (from /proc)."""
+    out = []
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                stat = Path(f"/proc/{entry}/stat").read_text()
+            except OSError:
+                continue
+            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+                out.append(int(entry))
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return False
+    return stat.rsplit(")", 1)[1].split()[0] != "Z"
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc")
+def test_sigterm_after_work_in_processes_ends_cleanly(db):
+    """SIGTERM, what a service manager sends, after an estimate ran in the worker processes:
+    a graceful shutdown, the worker processes end with the server, and nothing is left behind to
+    warn of (the pool is shut down and waited for; it had left semaphores to the resource
+    tracker, which warned of them on every stop)."""
+    server = Server(db)
+    try:
+        body = {"trace": straight_trace(2000), "vehicle": vehicle(), "terrain": "paddock"}
+        r = httpx.post(server.url + "/v1/estimates", json=body, timeout=60)
+        assert r.status_code == 200, r.text
+        children = _children(server.proc.pid)
+        assert len(children) >= 2  # the worker processes (and multiprocessing's helpers)
+        server.proc.terminate()
+        server.proc.wait(30)
+        # uvicorn shuts down gracefully, then raises the signal again for its parent to see
+        assert server.proc.returncode in (0, -signal.SIGTERM), server.output()
+        # what the children write as they end (the resource tracker's warnings) comes after
+        deadline = time.monotonic() + 10
+        while any(_alive(c) for c in children) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not [c for c in children if _alive(c)], server.output()
+        out = server.output()
+        assert "leaked" not in out and "Traceback" not in out and "Warning" not in out, out
     finally:
         server.stop()
 
