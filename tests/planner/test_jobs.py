@@ -295,12 +295,10 @@ def test_job_through_the_scenario_file_and_the_command_line(tmp_path, capsys):
     assert "a -> d -> c -> a" in text_out and "Leg d -> c" in text_out
 
 
-@pytest.mark.parametrize("seed", [0, 1, 3, 5])
-def test_haul_cycle_with_curved_chargers_equals_brute_force(seed):
-    """Out and back on a flat corridor with curved chargers (n0 -> n3 -> n0): the whole cycle's
-    charging is optimised at once, equal to the brute force over concatenated leg walks with
-    the independent fixed-walk optimum of tests/planner/test_curved_exact.py."""
-    from .test_curved_exact import curved_line_case, walk_grid, walk_polish
+def _haul_cycle_case(seed):
+    """Out and back on a flat corridor with curved chargers (n0 -> n3 -> n0), its network and
+    battery, and the concatenated leg walks of the brute force."""
+    from .test_curved_exact import curved_line_case
 
     rng = np.random.default_rng(100 + seed)
     q, _ = curved_line_case(rng, n_nodes=4)
@@ -316,9 +314,20 @@ def test_haul_cycle_with_curved_chargers_equals_brute_force(seed):
         sorted(candidate_walks(net, a, b, k_max=2, max_walks=5000)[0])
         for a, b in (("n0", "n3"), ("n3", "n0"))
     ]
+    walks = [[*w1, *w2[1:]] for w1, w2 in itertools.product(*legs)]
+    return q, net, bat, walks
+
+
+@pytest.mark.parametrize("seed", [0, 1, 3, 5])
+def test_haul_cycle_with_curved_chargers_equals_brute_force(seed):
+    """Out and back on a flat corridor with curved chargers (n0 -> n3 -> n0): the whole cycle's
+    charging is optimised at once, equal to the brute force over concatenated leg walks with
+    the independent fixed-walk optimum of tests/planner/test_curved_exact.py."""
+    from .test_curved_exact import walk_grid, walk_polish
+
+    q, net, bat, walks = _haul_cycle_case(seed)
     best = math.inf
-    for w1, w2 in itertools.product(*legs):
-        w = [*w1, *w2[1:]]
+    for w in walks:
         if walk_feasible(w, net, bat):
             t, y = walk_grid(w, net, bat)
             if t < math.inf:
@@ -333,6 +342,32 @@ def test_haul_cycle_with_curved_chargers_equals_brute_force(seed):
     assert rec["min_soc"] >= bat.soc_min - 1e-9
     assert ans.total_time_s <= best * (1 + 1e-9) + 1e-6
     assert ans.total_time_s >= best * (1 - 1e-4)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 3, 4, 5, 6, 9])  # 1 infeasible, the others 1-4 stops
+def test_haul_cycle_least_energy_with_curved_chargers_equals_brute_force(seed):
+    """The energy objective on the same haul cycles: the least energy over the concatenated
+    leg walks (flat: a walk's energy is the sum of its edges'), then the least time over the
+    walks of that energy, each charged by the independent fixed-walk optimum."""
+    from .test_energy_curved_split import walk_energy, walk_least_time
+
+    q, net, bat, walks = _haul_cycle_case(seed)
+    q["objective"] = "energy"
+    feasible = [w for w in walks if walk_feasible(w, net, bat)]
+    ans = planner.plan(q)
+    if not feasible:
+        assert not ans.feasible
+        return
+    e_best = min(walk_energy(w, net) for w in feasible)
+    tied = [w for w in feasible if walk_energy(w, net) <= e_best * (1 + 1e-9)]
+    t_best = min(walk_least_time(w, net, bat) for w in tied)
+    assert ans.feasible and "exact" in ans.reason, ans.reason
+    assert ans.path[0] == "n0" and "n3" in ans.path and ans.path[-1] == "n0"
+    rec = recompute_answer(ans.model_dump(), net, bat, "n0", "n0")
+    assert rec["min_soc"] >= bat.soc_min - 1e-9
+    assert_allclose(ans.energy_wh, e_best, rtol=1e-9)
+    assert ans.total_time_s <= t_best * (1 + 1e-9) + 1e-6, (ans.total_time_s, t_best)
+    assert ans.total_time_s >= t_best * (1 - 1e-4)
 
 
 def test_job_over_http():
