@@ -228,11 +228,8 @@ class SQLiteStore(Store):
         doc_id: str,
         fn: Callable[[Document | None], tuple[str, dict | None]],
     ) -> Document:
-        """Read-modify-write one document atomically (no lost updates under concurrency).
-
-        ``fn`` receives the current document (or ``None``) inside the write transaction and
-        returns ``(body, summary)`` of the new content; an exception from ``fn`` rolls back.
-        """
+        """Read-modify-write one document atomically (:meth:`Store.update`): under the
+        write lock of ``BEGIN IMMEDIATE``."""
 
         def op(conn):
             current = self._get_conn(conn, kind, doc_id)
@@ -270,8 +267,7 @@ class SQLiteStore(Store):
         return rows[0][0] if rows else None
 
     def revisions(self, keys: list[tuple[str, str]]) -> dict[tuple[str, str], int]:
-        """Revisions of several documents in one query: ``{(kind, id): revision}`` of those
-        that exist."""
+        """Revisions of several documents in one query (:meth:`Store.revisions`)."""
         if not keys:
             return {}
         one = "SELECT kind, id, revision FROM documents WHERE kind = ? AND id = ?"
@@ -288,22 +284,7 @@ class SQLiteStore(Store):
         precondition: Callable[[int], bool] | None = None,
         cascade: list[tuple[str, str]] | tuple = (),
     ) -> bool:
-        """Delete a document in one transaction; ``True`` if it existed.
-
-        Parameters
-        ----------
-        kind, doc_id : str
-            Collection and key.
-        expected_version : int, optional
-            Delete only if the stored version equals this (0: only if absent, a no-op);
-            otherwise :class:`VersionConflict` is raised and nothing is deleted.
-        precondition : callable, optional
-            ``precondition(current_version) -> bool`` inside the transaction (0 when absent);
-            ``False`` raises :class:`VersionConflict` and nothing is deleted.
-        cascade : list of (str, str)
-            Dependent documents ``(kind, id)`` deleted in the same transaction (whether or
-            not the document itself existed), e.g. a network's observations.
-        """
+        """Delete a document (and ``cascade``) in one transaction (:meth:`Store.delete`)."""
 
         def op(conn):
             self._check_locked(conn, kind, doc_id, expected_version, precondition)
