@@ -11,6 +11,7 @@ import importlib
 _EXPORTS = {
     # errors
     "PlannerError": "errors",
+    "PlannerFault": "errors",
     "UnknownNode": "errors",
     "UnknownTerrain": "errors",
     "NetworkFormatError": "errors",

@@ -8,6 +8,7 @@ __all__ = [
     "BudgetExceeded",
     "NetworkFormatError",
     "PlannerError",
+    "PlannerFault",
     "RouteInfeasible",
     "UnknownNode",
     "UnknownTerrain",
@@ -30,6 +31,11 @@ class PlannerError(Exception):
 
     def __str__(self) -> str:
         return self.message
+
+
+class PlannerFault(PlannerError):
+    """The planner failed on a valid query (an internal inconsistency, a bug to report), not
+    on bad input: the service answers it as a server error, the command line with exit 1."""
 
 
 class NetworkFormatError(PlannerError, ValueError):

@@ -72,6 +72,7 @@ answer's ``legs`` split the replayed walk at the via stops.
 
 from __future__ import annotations
 
+import bisect
 import heapq
 import math
 
@@ -89,7 +90,7 @@ from ._kernels import (
 )
 from ._kernels_search import label_search
 from .energy import ChargeCurve, edge_energy_wh, edge_time_s
-from .errors import NetworkFormatError, PlannerError
+from .errors import NetworkFormatError, PlannerError, PlannerFault
 from .jobs import layered_network
 from .label_table import (
     COMPLETION_ENERGY_TREE,
@@ -299,7 +300,7 @@ def simulate_walk(net: Network, energy_wh, time_s, chargers, battery: Battery, e
             if y > s:
                 cc = chargers[node]
                 if cc is None:
-                    raise PlannerError(f"internal: charging at non-charger node {node}")
+                    raise PlannerFault(f"internal: charging at non-charger node {node}")
                 dt = cc.time(s, y)
                 out_stops.append((i, node, s, y, dt))
                 charge_t += dt
@@ -929,22 +930,33 @@ def _answer_from_sim(net, sim, battery, path_nodes, reason):
 
 
 def _repair_and_simulate(net, e, tau, chargers, battery, edges, stops):
-    """Simulate; where rounding leaves a node a hair below the reserve, raise the last earlier
-    stop by the deficit (never accept a walk infeasible in the simulation)."""
+    """Simulate; where rounding leaves nodes a hair below the reserve, raise the last stop
+    before each of them by its deficit (never accept a walk infeasible in the simulation).
+
+    Every stop sets a departure SoC, so the stops govern disjoint stretches of the walk: one
+    pass raises each stop by the largest deficit of its stretch (a walk may arrive at the
+    reserve at many chargers, each a rounding error below it). A stop raised into the cap, or
+    a deficit above ``1e-6 C``, is no rounding error: the walk is then refused.
+    """
+    smin = battery.soc_min * battery.capacity_wh
+    tol = 1e-6 * battery.capacity_wh
+    order = sorted(stops)
     for _ in range(8):
         sim = simulate_walk(net, e, tau, chargers, battery, edges, stops)
         if sim["feasible"]:
             return sim
-        smin = battery.soc_min * battery.capacity_wh
-        socs = sim["soc_wh"]
-        i = next(i for i, s in enumerate(socs) if s < smin)
-        prior = [p for p in stops if p < i]
-        deficit = smin - socs[i]
-        if not prior or deficit > 1e-6 * battery.capacity_wh:
-            break
-        p = max(prior)
-        stops[p] = stops[p] + deficit * (1 + 1e-9) + 1e-12 * battery.capacity_wh
-    raise PlannerError("internal: the chosen walk failed its exact re-simulation")
+        raise_by = {}
+        for i, s in enumerate(sim["soc_wh"]):
+            if s >= smin:
+                continue
+            k = bisect.bisect_left(order, i) - 1  # the last stop before position i
+            if k < 0 or smin - s > tol:
+                raise PlannerFault("internal: the chosen walk failed its exact re-simulation")
+            p = order[k]
+            raise_by[p] = max(raise_by.get(p, 0.0), smin - s)
+        for p, deficit in raise_by.items():
+            stops[p] = stops[p] + deficit * (1 + 1e-9) + 1e-12 * battery.capacity_wh
+    raise PlannerFault("internal: the chosen walk failed its exact re-simulation")
 
 
 def plan(query, network=None, *, observations=None, engine: str = "compiled") -> Answer:

@@ -39,7 +39,7 @@ from starlette.exceptions import HTTPException
 
 from energy_model.checks import format_location, parse_location
 from energy_model.vehicle import UnknownTerrainError, VehicleError
-from planner.errors import BudgetExceeded, PlannerError
+from planner.errors import BudgetExceeded, PlannerError, PlannerFault
 
 from ..schemas.responses import ErrorBody
 from .store import StoreUnavailable
@@ -238,7 +238,7 @@ def errors_at(loc: Loc, *, context: str | None = None, fields: bool = True):
     try:
         yield
     except (PlannerError, ValueError, KeyError) as exc:
-        if isinstance(exc, (BudgetExceeded, *_numeric_types())):
+        if isinstance(exc, (BudgetExceeded, PlannerFault, *_numeric_types())):
             raise
         item = error_item(exc, loc, fields=fields)
         if context:
@@ -317,6 +317,9 @@ def error_parts(exc: BaseException) -> tuple[int, list[dict], dict | None] | Non
         return 503, [item], {"Retry-After": "1"}
     if isinstance(exc, ValidationError):
         return 422, clean_errors(exc.errors(include_url=False), ("body",)), None
+    if isinstance(exc, PlannerFault):  # valid input, a fault of ours: not the client's
+        msg = f"{exc} (a fault of the planner, not of the request)"
+        return 500, [{"loc": [], "msg": msg, "type": "internal_error"}], None
     if isinstance(exc, PlannerError | VehicleError | ValueError):
         return 422, [error_item(exc, ("body",))], None
     return None
