@@ -14,11 +14,23 @@ replays it, the source of every number.
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["LayeredNetwork", "layered_network"]
+from . import budget
+from .errors import NetworkFormatError
+
+__all__ = ["LayeredNetwork", "layered_network", "MAX_JOB_EDGES", "LAYERED_CACHE_SIZE"]
+
+#: Largest layered network a job may search: ``(via stops + 1) * edges + via stops`` [-].
+#: Its arrays and the search's tables take about 0.5 kB per edge; past the limit a job is
+#: refused (422 naming ``via``) before anything is built.
+MAX_JOB_EDGES = 5_000_000
+
+#: Layered networks kept per network (the most recently used via sequences) [-].
+LAYERED_CACHE_SIZE = 4
 
 
 class LayeredNetwork:
@@ -138,13 +150,28 @@ def layered_network(base, via, dwell_s, energy_wh, time_s, chargers, auxiliary_p
     LayeredCosts
         Read-only contiguous float arrays (the compiled kernels keep one signature).
     """
-    key = ("layered", tuple(int(v) for v in via))
-    cache = base.cache()
-    lay = cache.get(key)
+    size = (len(via) + 1) * base.n_edges + len(via)
+    if size > MAX_JOB_EDGES:
+        raise NetworkFormatError(
+            f"via: a job with {len(via)} via stops on a network of {base.n_edges:,} edges "
+            f"searches {len(via) + 1} copies of it ({size:,} edges), above the limit of "
+            f"{MAX_JOB_EDGES:,}: plan it as shorter jobs (fewer via stops each)",
+            field="via",
+        )
+    budget.check()
+    # the few most recently used layered networks of this network (each is as large as
+    # the network times its layers)
+    layered = base.cache().setdefault("layered", OrderedDict())
+    key = tuple(int(v) for v in via)
+    lay = layered.get(key)
     if lay is None:
         lay = LayeredNetwork(base, via)
-        if len(cache) < 10_000:
-            cache[key] = lay
+        layered[key] = lay
+        while len(layered) > LAYERED_CACHE_SIZE:
+            layered.popitem(last=False)
+    else:
+        layered.move_to_end(key)
+    budget.check()
     L = lay.n_layers
     ckey = (
         "layered_costs",

@@ -216,15 +216,28 @@ def _power_function(c):
 def _charger_tables(chargers):
     """Per node: the :class:`_Charger` (or None) and its ``phi``; equal curves share a ``cid``
     (only for non-increasing powers, for which the monotone-difference shortcut holds)."""
-    ch = [None if c is None else _Charger(c) for c in chargers]
-    for c in ch:
-        if c is not None:
-            c.pw = _power_function(c)
+    made = {}  # id(ChargeCurve) -> (_Charger, phi): a layered network repeats its curves
     ids = {}
-    for c in ch:
-        if c is not None and c.monotone:
-            c.cid = ids.setdefault(c.key(), len(ids))
-    return ch, [None if c is None else _phi_function(c) for c in ch]
+    ch, phis = [], []
+    for i, cc in enumerate(chargers):
+        if cc is None:
+            ch.append(None)
+            phis.append(None)
+            continue
+        hit = made.get(id(cc))
+        if hit is None:
+            if len(made) & 4095 == 4095:
+                budget.check()
+            c = _Charger(cc)
+            c.pw = _power_function(c)
+            if c.monotone:
+                c.cid = ids.setdefault(c.key(), len(ids))
+            hit = made[id(cc)] = (c, _phi_function(c))
+        ch.append(hit[0])
+        phis.append(hit[1])
+        if i & 65535 == 65535:
+            budget.check()
+    return ch, phis
 
 
 # A piece: (ya, yb, const, c, off, xs, born): T(y) = const + phi_c(y + off) on [ya, yb]; c = -1

@@ -28,6 +28,29 @@ def server_env(**settings: str) -> dict:
     return {**env, **settings}
 
 
+def child_pids(pid: int) -> list[int]:
+    """Processes whose parent is ``pid`` (from /proc)."""
+    out = []
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                stat = Path(f"/proc/{entry}/stat").read_text()
+            except OSError:
+                continue
+            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+                out.append(int(entry))
+    return out
+
+
+def is_alive(pid: int) -> bool:
+    """Whether ``pid`` runs (exists and is not a zombie; from /proc)."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return False
+    return stat.rsplit(")", 1)[1].split()[0] != "Z"
+
+
 class ServeProcess:
     """``evplan serve --db DB`` on a free loopback port, ready once ``/healthz`` answers 200.
 

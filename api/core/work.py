@@ -217,6 +217,14 @@ class WorkPool:
             return await self.run(fn, self.repository, *args)
         return await self.run(self._in_process, fn, args)
 
+    def call_isolated(self, fn: Callable[..., Any], *args) -> Any:
+        """From a computation running in a worker thread (:meth:`run`): ``fn(repository,
+        *args)`` in a worker process, waited for within the budget left, as
+        :meth:`run_isolated` would; without ``process_settings``, here in the thread."""
+        if self.process_settings is None:
+            return fn(self.repository, *args)
+        return self._in_process(fn, args)
+
     def _process_pool(self) -> ProcessPoolExecutor:
         with self._lock:
             if self._processes is None:

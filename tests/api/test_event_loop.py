@@ -159,3 +159,72 @@ def test_an_estimate_in_a_worker_process_answers_as_in_a_thread_while_health_ans
         assert answered_meanwhile >= 3
     finally:
         srv.stop()
+
+
+def _curved_grid(n: int) -> tuple[dict, dict]:
+    """The benchmark grid (lengths from the node positions) with a curved charger on every
+    third node, and its reference vehicle."""
+    from planner.grid import grid_network
+
+    net = grid_network(n)
+    veh = net.pop("vehicle")
+    for e in net["edges"]:
+        e.pop("length_m", None)
+    curve = [[0.0, 20000.0], [0.5, 20000.0], [0.8, 12000.0], [1.0, 4000.0]]
+    ids = [node["id"] for node in net["nodes"]]
+    net["chargers"] = [{"node": k, "power_w": 20000.0, "curve": curve} for k in ids[::3]]
+    return net, veh
+
+
+def test_a_route_with_curved_chargers_runs_in_a_worker_process_while_health_answers(tmp_path):
+    """A search with curved chargers runs in Python (charging function propagation), so
+    ``evplan serve`` gives it to a worker process, and a constant-power search stays in a
+    worker thread (its compiled kernels release the interpreter): no worker process exists
+    after the constant-power query, they exist after the curved one, both answers are the
+    ones the threads of an in-memory app give, and ``/healthz`` answers while the curved
+    job (eight via stops) is searched."""
+    import os
+
+    from fastapi.testclient import TestClient
+
+    from tests.live_server import ServeProcess, child_pids
+
+    curved, veh = _curved_grid(30)
+    constant = {**curved, "chargers": [{"node": c["node"], "power_w": c["power_w"]}
+                                       for c in curved["chargers"]]}  # fmt: skip
+    ids = [node["id"] for node in curved["nodes"]]
+    battery = {"capacity_wh": 3000.0, "soc_initial": 0.5, "soc_min": 0.1, "soc_max": 1.0}
+    base = {"vehicle_id": "ref", "origin": ids[0], "destination": ids[-1], "battery": battery}
+    plain = {**base, "network_id": "constant"}
+    job = {**base, "network_id": "curved", "via": [ids[k] for k in range(37, 900, 110)]}
+
+    def store(c):
+        assert c.put("/v1/vehicles/ref", json=veh).status_code == 201
+        assert c.put("/v1/networks/curved", json=curved).status_code == 201
+        assert c.put("/v1/networks/constant", json=constant).status_code == 201
+
+    with TestClient(create_app(None, warm_up=False)) as local:
+        store(local)
+        in_thread = [local.post("/v1/routes", json=q).json() for q in (plain, job)]
+    assert in_thread[1]["feasible"] and len(in_thread[1]["legs"]) == 9
+    srv = ServeProcess(tmp_path / "db.sqlite", dict(os.environ))
+    try:
+        with httpx.Client(base_url=srv.url, timeout=300) as c:
+            store(c)
+            r = c.post("/v1/routes", json=plain)
+            assert r.status_code == 200 and r.json() == in_thread[0]
+            assert child_pids(srv.proc.pid) == []  # answered in a thread
+            with ThreadPoolExecutor(1) as pool:
+                slow = pool.submit(c.post, "/v1/routes", json=job)
+                answered_meanwhile = 0
+                while not slow.done():
+                    h = c.get("/healthz")
+                    assert h.status_code == 200 and h.json()["status"] == "ok"
+                    answered_meanwhile += not slow.done()
+                r = slow.result(300)
+            assert r.status_code == 200, r.text
+            assert r.json() == in_thread[1]
+            assert len(child_pids(srv.proc.pid)) >= 2  # the worker processes
+            assert answered_meanwhile >= 3
+    finally:
+        srv.stop()

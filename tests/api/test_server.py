@@ -20,7 +20,7 @@ from tests.api.test_app import (
     straight_trace,
     vehicle,
 )
-from tests.live_server import ServeProcess
+from tests.live_server import ServeProcess, child_pids, is_alive
 
 ROOT = Path(__file__).resolve().parents[2]
 KEY = "server-test-key"
@@ -80,28 +80,6 @@ def test_serve_write_restart_read_back(db):
         server.stop()
 
 
-def _children(pid: int) -> list[int]:
-    """Processes whose parent is ``pid`` (from /proc)."""
-    out = []
-    for entry in os.listdir("/proc"):
-        if entry.isdigit():
-            try:
-                stat = Path(f"/proc/{entry}/stat").read_text()
-            except OSError:
-                continue
-            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
-                out.append(int(entry))
-    return out
-
-
-def _alive(pid: int) -> bool:
-    try:
-        stat = Path(f"/proc/{pid}/stat").read_text()
-    except OSError:
-        return False
-    return stat.rsplit(")", 1)[1].split()[0] != "Z"
-
-
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc")
 def test_sigterm_after_work_in_processes_ends_cleanly(db):
     """SIGTERM, what a service manager sends, after an estimate ran in the worker processes:
@@ -113,7 +91,7 @@ def test_sigterm_after_work_in_processes_ends_cleanly(db):
         body = {"trace": straight_trace(2000), "vehicle": vehicle(), "terrain": "paddock"}
         r = httpx.post(server.url + "/v1/estimates", json=body, timeout=60)
         assert r.status_code == 200, r.text
-        children = _children(server.proc.pid)
+        children = child_pids(server.proc.pid)
         assert len(children) >= 2  # the worker processes (and multiprocessing's helpers)
         server.proc.terminate()
         server.proc.wait(30)
@@ -121,9 +99,9 @@ def test_sigterm_after_work_in_processes_ends_cleanly(db):
         assert server.proc.returncode in (0, -signal.SIGTERM), server.output()
         # what the children write as they end (the resource tracker's warnings) comes after
         deadline = time.monotonic() + 10
-        while any(_alive(c) for c in children) and time.monotonic() < deadline:
+        while any(is_alive(c) for c in children) and time.monotonic() < deadline:
             time.sleep(0.1)
-        assert not [c for c in children if _alive(c)], server.output()
+        assert not [c for c in children if is_alive(c)], server.output()
         out = server.output()
         assert "leaked" not in out and "Traceback" not in out and "Warning" not in out, out
     finally:
