@@ -77,11 +77,12 @@ def edge_time_s(network, vehicle) -> np.ndarray:
     vehicle = as_vehicle(vehicle)
     key = ("time", vehicle.cruise_speed_mps)
     cache = network.cache()
-    if key not in cache:
+    t = cache.get(key)
+    if t is None:
         t = network.length_m / edge_speed_mps(network, vehicle)
         t.setflags(write=False)
         cache[key] = t
-    return cache[key]
+    return t
 
 
 def edge_energy_wh(network, vehicle, payload_kg: float = 0.0) -> np.ndarray:
@@ -116,8 +117,9 @@ def edge_energy_wh(network, vehicle, payload_kg: float = 0.0) -> np.ndarray:
         )
     key = ("energy", vehicle.physics_key(), payload_kg)
     cache = network.cache()
-    if key in cache:
-        return cache[key]
+    hit = cache.get(key)
+    if hit is not None:
+        return hit
     for code, name in enumerate(network.terrain_names):
         if name not in vehicle.Kt:
             i = int(np.flatnonzero(network.terrain_code == code)[0])

@@ -21,6 +21,7 @@ import numpy as np
 
 from . import budget
 from .errors import NetworkFormatError
+from .network import NetworkCache
 
 __all__ = ["LayeredNetwork", "layered_network", "MAX_JOB_EDGES", "LAYERED_CACHE_SIZE"]
 
@@ -84,7 +85,7 @@ class LayeredNetwork:
             sorted(self.node_index[name] for name in self.chargers), dtype=np.int64
         )
         self.charger_power_w = np.tile(base.charger_power_w, L)
-        self._cache: dict = {}
+        self._cache = NetworkCache(self.edge_source.shape[0])
 
     @property
     def n_nodes(self) -> int:

@@ -18,9 +18,9 @@ from __future__ import annotations
 
 import json
 import math
+from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import networkx as nx
 import numpy as np
@@ -29,7 +29,55 @@ from pydantic import ValidationError
 from .errors import NetworkFormatError, UnknownNode
 from .models import ChargerSpec, EdgeSpec, NetworkSpec, NodeSpec
 
-__all__ = ["Network", "load_network", "ChargerInfo", "local_projection"]
+__all__ = ["Network", "load_network", "ChargerInfo", "local_projection", "NetworkCache"]
+
+#: What a network's cache may hold, roughly [bytes]: its entries are per-edge tables (edge
+#: energies per vehicle and payload, the search's bounds, charger tables) of about 64 bytes
+#: per edge at most, so it keeps ``CACHE_BYTES // (64 * edges)`` of them (16 to 10,000).
+CACHE_BYTES = 256 * 2**20
+
+
+class NetworkCache(OrderedDict):
+    """A network's cache: a mapping that forgets its least recently used entries.
+
+    Every distinct vehicle and payload adds a table of the network's size; the cache keeps
+    at most ``max_entries`` (:data:`CACHE_BYTES` over the table size), so that no stream of
+    queries can grow it without bound. Lookups that race with an eviction in another thread
+    find nothing, as if the entry had never been cached.
+    """
+
+    def __init__(self, n_edges: int):
+        super().__init__()
+        self.max_entries = int(min(10_000, max(16, CACHE_BYTES // (64 * (int(n_edges) + 1)))))
+
+    def __getitem__(self, key):
+        value = super().__getitem__(key)
+        try:
+            self.move_to_end(key)
+        except KeyError:  # evicted meanwhile by another thread
+            pass
+        return value
+
+    def get(self, key, default=None):
+        try:
+            return self[key]
+        except KeyError:
+            return default
+
+    def __setitem__(self, key, value):
+        super().__setitem__(key, value)
+        while len(self) > self.max_entries:
+            try:
+                self.popitem(last=False)
+            except KeyError:
+                break
+
+    def setdefault(self, key, default=None):
+        try:
+            return self[key]
+        except KeyError:
+            self[key] = default
+            return default
 
 
 class UnknownEdgeNode(NetworkFormatError, UnknownNode):
@@ -175,7 +223,7 @@ class Network:
         self.charger_nodes = np.array(sorted(idx[c] for c in self.chargers), dtype=np.int64)
         for c in self.chargers.values():
             self.charger_power_w[idx[c.node]] = c.power_w
-        self._cache: dict[Any, Any] = {}
+        self._cache = NetworkCache(len(self.edge_keys))
 
     # ------------------------------------------------------------------ helpers
     @property
@@ -194,7 +242,8 @@ class Network:
             raise UnknownNode(node, field=field) from None
 
     def cache(self):
-        """Per-network cache (edge energies per vehicle and payload, charger tables)."""
+        """Per-network cache (edge energies per vehicle and payload, charger tables), least
+        recently used entries forgotten past its bound (:class:`NetworkCache`)."""
         return self._cache
 
     def __repr__(self) -> str:

@@ -167,19 +167,21 @@ def charger_table(net: Network, capacity_wh: float) -> list:
     """
     key = ("chargers", capacity_wh)
     cache = net.cache()
-    if key not in cache:
+    table = cache.get(key)
+    if table is None:
         table = [None] * net.n_nodes
         for c in net.chargers.values():
             table[net.node_index[c.node]] = ChargeCurve(c.power_w, c.curve, capacity_wh)
         cache[key] = table
-    return cache[key]
+    return table
 
 
 def _charger_arrays(net: Network, chargers: list, capacity_wh: float):
     """Flat charger tables for the compiled search (cached per capacity)."""
     key = ("charger_arrays", capacity_wh)
     cache = net.cache()
-    if key not in cache:
+    hit = cache.get(key)
+    if hit is None:
         node_cid = np.full(net.n_nodes, -1, dtype=np.int64)
         const, pw, ptr, ss, pp, phi = [], [], [0], [], [], []
         for v, cc in enumerate(chargers):
@@ -193,7 +195,7 @@ def _charger_arrays(net: Network, chargers: list, capacity_wh: float):
                 pp.extend(cc.breakpoint_power_w)
                 phi.extend(cc.breakpoint_time_s)
             ptr.append(len(ss))
-        cache[key] = (
+        hit = cache[key] = (
             node_cid,
             np.array(const, dtype=np.bool_),
             np.array(pw, dtype=float),
@@ -202,7 +204,7 @@ def _charger_arrays(net: Network, chargers: list, capacity_wh: float):
             np.array(pp, dtype=float),
             np.array(phi, dtype=float),
         )
-    return cache[key]
+    return hit
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:
@@ -246,13 +248,14 @@ def _astar_scale(net: Network, tau: np.ndarray) -> float:
     the straight-line distance is then a consistent lower bound on travel time."""
     key = ("astar_scale", id(tau))
     cache = net.cache()
-    if key not in cache:
+    hit = cache.get(key)
+    if hit is None or hit[0] is not tau:
         src, dst = net.edge_source, net.edge_target
         dist = np.hypot(net.x_m[dst] - net.x_m[src], net.y_m[dst] - net.y_m[src])
         pos = dist > 0
         scale = float(np.min(tau[pos] / dist[pos])) if np.any(pos) else 0.0
-        cache[key] = (tau, max(0.0, scale * (1.0 - 1e-12)))
-    return cache[key][1]
+        hit = cache[key] = (tau, max(0.0, scale * (1.0 - 1e-12)))
+    return hit[1]
 
 
 def _reverse_time(net: Network, tau: np.ndarray, d: int):

@@ -20,6 +20,10 @@ NETWORK, VEHICLE, OBSERVATIONS = "network", "vehicle", "observations"
 LOOK_UP = -1
 
 
+#: Default bound of the loaded networks kept in memory, all together [edges].
+NETWORK_CACHE_EDGES = 2_000_000
+
+
 def stored_problem(model, doc) -> str | None:
     """Why a stored body is not a valid ``model`` any more (stored by an older version that
     accepted what is refused now, e.g. NaN stored as null), or None when it is valid."""
@@ -62,6 +66,10 @@ class Repository:
         Loaded networks (and observation stores) kept [networks].
     vehicle_cache_size : int
         Parsed vehicles kept [vehicles].
+    network_cache_edges : int
+        Edges of the loaded networks kept, all together [edges] (a loaded network with its
+        caches takes up to about 2 kB per edge; the most recently used one is kept whatever
+        its size).
 
     Attributes
     ----------
@@ -70,10 +78,19 @@ class Repository:
         Per store kind (``"network"``, ``"vehicle"``, ``"observations"``).
     """
 
-    def __init__(self, store: Store, *, network_cache_size: int, vehicle_cache_size: int):
+    def __init__(
+        self,
+        store: Store,
+        *,
+        network_cache_size: int,
+        vehicle_cache_size: int,
+        network_cache_edges: int = NETWORK_CACHE_EDGES,
+    ):
         self.store = store
         self.caches = {
-            NETWORK: RevisionCache(network_cache_size),
+            NETWORK: RevisionCache(
+                network_cache_size, network_cache_edges, lambda net: net.n_edges
+            ),
             OBSERVATIONS: RevisionCache(network_cache_size),
             VEHICLE: RevisionCache(vehicle_cache_size),
         }
