@@ -8,8 +8,9 @@ Layout (as the FastAPI full-stack template):
 
 - :mod:`api.core`: settings (:mod:`~api.core.config`), error shapes and the mapping of the
   library's exceptions (:mod:`~api.core.errors`), conditional requests
-  (:mod:`~api.core.conditions`), the body limit (:mod:`~api.core.middleware`), the SQLite
-  store (:mod:`~api.core.store`) and the per-revision cache (:mod:`~api.core.cache`);
+  (:mod:`~api.core.conditions`), the body limit, ``HEAD`` as ``GET`` without the body and
+  ``OPTIONS`` / ``405`` with the full ``Allow`` of a path (:mod:`~api.core.middleware`), the
+  SQLite store (:mod:`~api.core.store`) and the per-revision cache (:mod:`~api.core.cache`);
 - :mod:`api.schemas`: request and response models;
 - :mod:`api.services`: the work of every operation, on the library;
 - :mod:`api.deps`: FastAPI dependencies (settings, repository, API key);

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import functools
 import json
-import re
+
+from starlette.routing import Match
 
 from .errors import TooLarge
 
@@ -20,6 +22,20 @@ async def _send_json(send, status: int, obj, close: bool = False, extra=()) -> N
     headers.extend(extra)
     await send({"type": "http.response.start", "status": status, "headers": headers})
     await send({"type": "http.response.body", "body": body})
+
+
+def _without_body(send):
+    """``send`` with the body of the answer left out (the answer to ``HEAD``): the status and
+    headers stay those of ``GET``, ``Content-Length`` included."""
+
+    async def bodyless(message):
+        if message["type"] == "http.response.body":
+            message = {**message, "body": b""}
+        elif message["type"] == "http.response.pathsend":  # a file: its headers were sent
+            message = {"type": "http.response.body", "body": b""}
+        await send(message)
+
+    return bodyless
 
 
 class BodyLimit:
@@ -99,22 +115,25 @@ async def _unsupported(send, header: str, msg: str) -> None:
 
 
 class MethodsAndMediaTypes:
-    """``OPTIONS`` and ``405`` with the full ``Allow`` header of a path, and ``415`` for a
-    body that is not JSON on an operation that reads JSON, or that is sent with a
+    """``HEAD``, ``OPTIONS`` and ``405`` with the full ``Allow`` header of a path, and ``415``
+    for a body that is not JSON on an operation that reads JSON, or that is sent with a
     ``Content-Encoding`` (bodies are read as sent, never decompressed by the service).
 
     The routes of one path are separate per method, so the router alone would answer 405
     with the methods of one of them; here the methods of every route matching the path are
-    collected. ``OPTIONS`` on a known path answers 204 with ``Allow``. A ``POST``, ``PUT`` or
-    ``PATCH`` with a ``Content-Type`` other than JSON gets 415 before its body is read,
-    except on the paths in ``other_media_types`` (which check it themselves, e.g. uploads).
+    collected (the application's own routes, also those left out of the OpenAPI document,
+    such as the page and the docs). ``OPTIONS`` on a known path answers 204 with ``Allow``;
+    a method not in it answers 405 with the same ``Allow``. ``HEAD`` is answered as ``GET``
+    (same status and headers, ``ETag`` and ``Content-Length`` included, conditional requests
+    too) without the body. A ``POST``, ``PUT`` or ``PATCH`` with a ``Content-Type`` other
+    than JSON gets 415 before its body is read, except on the paths in
+    ``other_media_types`` (which check it themselves, e.g. uploads).
 
     Parameters
     ----------
     app : ASGI application
     router : fastapi.FastAPI
-        The application: the paths and methods of its OpenAPI document are matched against
-        the request's path.
+        The application: its routes are matched against the request's path.
     other_media_types : tuple of str
         Paths whose operations read other media types too.
     """
@@ -123,37 +142,39 @@ class MethodsAndMediaTypes:
         self.app = app
         self.router = router
         self.other_media_types = frozenset(other_media_types)
-        self._paths: list[tuple[re.Pattern, frozenset[str]]] | None = None
+        # path -> methods; ids make many paths, so the memory is bounded
+        self._methods_of = functools.lru_cache(maxsize=4096)(self._methods)
 
-    def _table(self) -> list[tuple[re.Pattern, frozenset[str]]]:
-        # the operations of the OpenAPI document: one pattern per path, its methods
-        if self._paths is None:
-            table = []
-            for path, ops in self.router.openapi().get("paths", {}).items():
-                methods = {m.upper() for m in ops if m.upper() in _METHODS}
-                if "GET" in methods:
-                    methods.add("HEAD")
-                methods.add("OPTIONS")
-                parts = re.split(r"(\{[^}]+\})", path)
-                regex = "".join("[^/]+" if p.startswith("{") else re.escape(p) for p in parts)
-                table.append((re.compile(f"^{regex}$"), frozenset(methods)))
-            self._paths = table
-        return self._paths
+    def _methods(self, path: str, root_path: str) -> frozenset[str]:
+        # each route says whether it serves the path with a method (Match.FULL), serves the
+        # path with other methods only (PARTIAL) or not at all (NONE)
+        probe = {"type": "http", "path": path, "root_path": root_path, "method": "OPTIONS"}
+        probe.update(headers=[], query_string=b"")
+        routes = [r for r in self.router.routes if r.matches(probe)[0] != Match.NONE]
+        methods = set()
+        for method in _METHODS:
+            probe["method"] = method
+            if any(route.matches(probe)[0] == Match.FULL for route in routes):
+                methods.add(method)
+        if not methods:
+            return frozenset()
+        if "GET" in methods:
+            methods.add("HEAD")
+        methods.add("OPTIONS")
+        return frozenset(methods)
 
     def allowed(self, scope) -> set[str]:
-        """The methods of the operations whose path matches the request's (empty: a path
-        the OpenAPI document does not describe)."""
-        methods: set[str] = set()
-        for pattern, ops in self._table():
-            if pattern.match(scope["path"]):
-                methods |= ops
-        return methods
+        """The methods of the routes whose path matches the request's (empty: a path the
+        application does not serve)."""
+        return set(self._methods_of(scope["path"], scope.get("root_path", "")))
 
     async def __call__(self, scope, receive, send):
         if scope["type"] != "http":
             return await self.app(scope, receive, send)
         method = scope["method"]
         allowed = self.allowed(scope)
+        if method == "HEAD":
+            send = _without_body(send)
         if allowed:
             allow = [(b"allow", ", ".join(sorted(allowed)).encode())]
             if method == "OPTIONS":
@@ -189,4 +210,8 @@ class MethodsAndMediaTypes:
                         "send the body as application/json"
                     )
                     return await _unsupported(send, "content-type", msg)
+        if method == "HEAD":
+            # a copy: the server keeps its own scope, and with it the knowledge that this
+            # answer has no body; an unknown path gets GET's answer too (404, redirect)
+            scope = {**scope, "method": "GET"}
         return await self.app(scope, receive, send)
