@@ -155,7 +155,8 @@ def _run_trials(args) -> int:
         )
     path = Path(args.trials)
     if not path.is_file():
-        raise ValueError(f"--trials: no such file: {args.trials}")
+        problem = "is a directory, not a file" if path.is_dir() else "no such file"
+        raise ValueError(f"--trials: {problem}: {args.trials}")
     try:
         body = json.loads(path.read_text(encoding="utf-8"))
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:

@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from . import file_problem
+
 HELP = "estimate a trip's energy [Wh] and average power [W] from a GNSS trace"
 DESCRIPTION = """\
 Estimate the battery energy of one trip from positions, elevation and time only, with a
@@ -95,6 +97,8 @@ def load_vehicle(path, terrain=None):
     """
     from energy_model.vehicle import UnknownTerrainError, VehicleError, read_vehicle_file
 
+    if Path(path).is_dir():
+        raise ValueError(f"--vehicle: {path}: is a directory, not a vehicle file")
     try:
         vehicle, scale = read_vehicle_file(path)
     except VehicleError as err:
@@ -129,7 +133,7 @@ def run(args) -> int:
             )
     path = Path(args.trace)
     if not path.is_file():
-        raise ValueError(f"TRACE: file not found: {args.trace}")
+        raise ValueError(f"TRACE: {file_problem(path)}: {args.trace}")
     vehicle, terrain, calibration_scale = load_vehicle(args.vehicle, args.terrain)
     trace = read_trace(path, format=args.format)
     if auto_q == "speed" and "speed_mps" not in trace.channels:

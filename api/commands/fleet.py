@@ -6,6 +6,7 @@ import json
 import math
 from pathlib import Path
 
+from . import file_problem
 from .dask_options import add_cluster_arguments, cluster_client, progress_callback
 
 HELP = "trip energy and per-edge consumption of a fleet's GNSS logs (Dask)"
@@ -90,6 +91,8 @@ def add_arguments(parser) -> None:
 def _vehicle_file(path, label):
     from energy_model.vehicle import VehicleError, read_vehicle_file
 
+    if Path(path).is_dir():
+        raise ValueError(f"{label}: {path}: is a directory, not a vehicle file")
     try:
         vehicle, _scale = read_vehicle_file(path)
     except VehicleError as err:
@@ -109,8 +112,8 @@ def load_vehicles(args):
         path = Path(args.vehicles)
         try:
             data = json.loads(path.read_text(encoding="utf-8"))
-        except FileNotFoundError:
-            raise ValueError(f"--vehicles: file not found: {path}") from None
+        except (FileNotFoundError, IsADirectoryError):
+            raise ValueError(f"--vehicles: {file_problem(path)}: {path}") from None
         except (OSError, json.JSONDecodeError) as exc:
             raise ValueError(f"--vehicles: {path}: not a readable JSON file: {exc}") from None
         if not isinstance(data, dict):
@@ -199,7 +202,7 @@ def _observe(args, vehicle, vehicles, on_done) -> dict:
 
     net_path = Path(args.network)
     if not net_path.is_file():
-        raise ValueError(f"--network: file not found: {net_path}")
+        raise ValueError(f"--network: {file_problem(net_path)}: {net_path}")
     network = load_network(net_path)
     with cluster_client(args) as client:
         result = observe_fleet(

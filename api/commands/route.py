@@ -6,6 +6,8 @@ import json
 import sys
 from pathlib import Path
 
+from . import file_problem
+
 HELP = "plan a battery-feasible route with charging stops for one query (JSON)"
 DESCRIPTION = """\
 Plan one route query: the fastest (objective "time") or least-energy (objective "energy")
@@ -37,7 +39,7 @@ def add_arguments(parser) -> None:
 
 def _read_json(path: Path, what: str):
     if not path.is_file():
-        raise ValueError(f"{path}: {what} file not found")
+        raise ValueError(f"{path}: {file_problem(path, f'{what} file')}")
     try:
         return json.loads(path.read_text(encoding="utf-8"))
     except json.JSONDecodeError as exc:
@@ -68,13 +70,13 @@ def load_query(query_path, network_path=None):
         source = Path(network_path)
         label = str(source)
         if not source.is_file():
-            raise ValueError(f"{source}: network file not found")
+            raise ValueError(f"{source}: {file_problem(source, 'network file')}")
     elif isinstance(source, str):
         p = Path(source)
         source = p if p.is_absolute() else qpath.parent / p
         label = str(source)
         if not source.is_file():
-            raise ValueError(f"{qpath}: network: file not found: {p}")
+            raise ValueError(f"{qpath}: network: {file_problem(source)}: {p}")
     elif source is None:
         raise ValueError(f"{qpath}: network: the query has no network; give it inline or --network")
     elif not isinstance(source, dict):

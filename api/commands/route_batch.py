@@ -6,6 +6,7 @@ import json
 import sys
 from pathlib import Path
 
+from . import file_problem
 from .dask_options import add_cluster_arguments, cluster_client, progress_callback
 
 HELP = "answer a JSON-lines file of route queries on one network (Dask)"
@@ -40,8 +41,8 @@ def read_queries(path) -> list:
     path = Path(path)
     try:
         text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ValueError(f"QUERIES: file not found: {path}") from None
+    except (FileNotFoundError, IsADirectoryError):
+        raise ValueError(f"QUERIES: {file_problem(path)}: {path}") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise ValueError(f"QUERIES: cannot read {path}: {exc}") from None
     out = []
@@ -69,7 +70,10 @@ def run(args) -> int:
 
     net_path = Path(args.network)
     if not net_path.is_file():
-        raise ValueError(f"--network: file not found: {net_path}")
+        raise ValueError(f"--network: {file_problem(net_path)}: {net_path}")
+    out_path = Path(args.out)
+    if out_path.is_dir():  # found before the queries are planned, not after
+        raise ValueError(f"--out: is a directory, not a file: {out_path}")
     network = load_network(net_path)
     lines = read_queries(args.queries)
     good = [(k, q) for k, q in lines if "_error" not in q]
@@ -83,7 +87,6 @@ def run(args) -> int:
     by_line = {}
     for (k, q), a in zip(good, answers, strict=True):
         by_line[k] = a if "id" in q else {"line": k, **a}
-    out_path = Path(args.out)
     if out_path.parent and not out_path.parent.exists():
         out_path.parent.mkdir(parents=True, exist_ok=True)
     counts = {"feasible": 0, "infeasible": 0, "errors": 0}

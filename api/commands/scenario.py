@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import sys
+from pathlib import Path
 
 from .dask_options import add_cluster_arguments, cluster_client
 
@@ -86,6 +87,8 @@ def _print_table(result, limit: int = 60) -> None:
 def run(args) -> int:
     from scenarios import load_scenario, run_scenario
 
+    if Path(args.file).is_dir():
+        raise ValueError(f"{args.file}: is a directory, not a scenario file")
     if args.action == "check":
         scenario = load_scenario(args.file)
         if args.json:

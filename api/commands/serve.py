@@ -204,6 +204,8 @@ def run(args) -> int:
     if settings.db_path and not is_postgres_url(settings.db_path):
         from pathlib import Path
 
+        if Path(settings.db_path).is_dir():
+            raise ValueError(f"--db: is a directory, not a database file: {settings.db_path}")
         parent = Path(settings.db_path).resolve().parent
         if not parent.is_dir():
             raise FileNotFoundError(f"--db: directory does not exist: {parent}")
