@@ -46,9 +46,14 @@ class NetworkCache(OrderedDict):
     find nothing, as if the entry had never been cached.
     """
 
-    def __init__(self, n_edges: int):
+    def __init__(self, n_edges: int = 0):
         super().__init__()
-        self.max_entries = int(min(10_000, max(16, CACHE_BYTES // (64 * (int(n_edges) + 1)))))
+        self.n_edges = int(n_edges)
+        self.max_entries = int(min(10_000, max(16, CACHE_BYTES // (64 * (self.n_edges + 1)))))
+
+    def __reduce__(self):
+        # a pickled network (sent to another process) travels without its cache
+        return (type(self), (self.n_edges,))
 
     def __getitem__(self, key):
         value = super().__getitem__(key)

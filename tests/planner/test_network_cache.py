@@ -47,3 +47,15 @@ def test_least_recently_used_entries_go_first():
     c[16] = np.zeros(1)
     assert 0 in c and 1 not in c and len(c) == 16
     assert c.get(1) is None and c.setdefault(1, "x") == "x" and 2 not in c
+
+
+def test_a_pickled_network_travels_without_its_cache():
+    import pickle
+
+    q = line_job()
+    net = planner.load_network(q["network"])
+    planner.plan(q, network=net)
+    assert len(net.cache()) > 0
+    copy = pickle.loads(pickle.dumps(net))
+    assert len(copy.cache()) == 0 and copy.cache().max_entries == net.cache().max_entries
+    assert planner.plan(q, network=copy).model_dump() == planner.plan(q, network=net).model_dump()
