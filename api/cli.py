@@ -14,6 +14,8 @@ import json
 import os
 import sys
 
+from planner.errors import PlannerFault  # light: no numerical imports
+
 # subcommand -> module in api.commands
 COMMANDS = {
     "estimate": "estimate",
@@ -137,6 +139,12 @@ def main(argv: list[str] | None = None) -> int:
         # pointed at devnull so that the interpreter's final flush does not fail again
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
+        return 1
+    except PlannerFault as exc:  # valid input, a fault of the planner: exit 1, not "bad input"
+        msg = f"{exc} (a fault of the planner, not of the input)"
+        if getattr(args, "json", False):
+            print(json.dumps({"error": msg, "command": args.command, "exit_code": 1}))
+        print(f"evplan {args.command}: internal error: {msg}", file=sys.stderr)
         return 1
     except (ValueError, FileNotFoundError, IsADirectoryError, NotADirectoryError, KeyError) as exc:
         # Clear one-line errors for bad input; tracebacks are for bugs.

@@ -141,11 +141,13 @@ def _print_answer(query: dict, answer, network) -> None:
 
 def run(args) -> int:
     from planner import plan
-    from planner.errors import PlannerError
+    from planner.errors import PlannerError, PlannerFault
 
     query, network = load_query(args.query, args.network)
     try:
         answer = plan(query, network=network)
+    except PlannerFault:
+        raise  # not the input's fault (exit 1)
     except PlannerError as exc:
         field = getattr(exc, "field", None)
         prefix = f"{field}: " if field and field not in str(exc) else ""

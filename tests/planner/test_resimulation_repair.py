@@ -86,3 +86,25 @@ def test_a_fault_of_the_planner_is_a_server_error_over_http(monkeypatch):
     assert item["type"] == "internal_error"
     with pytest.raises(PlannerFault):
         planner.plan(query)
+
+
+def test_a_fault_of_the_planner_exits_1_from_the_command_line(monkeypatch, tmp_path, capsys):
+    import json
+
+    from api.cli import main
+    from tests.api.test_app import small_network, vehicle
+
+    def broken(*args, **kwargs):
+        raise PlannerFault("internal: the chosen walk failed its exact re-simulation")
+
+    monkeypatch.setattr(search, "_repair_and_simulate", broken)
+    monkeypatch.setattr(search, "simulate_walk", broken)
+    q = tmp_path / "q.json"
+    q.write_text(json.dumps({"network": small_network(), "vehicle": vehicle(),
+                             "origin": "A", "destination": "F"}))  # fmt: skip
+    capsys.readouterr()
+    assert main(["route", str(q), "--json"]) == 1
+    out, err = capsys.readouterr()
+    doc = json.loads(out)
+    assert doc["exit_code"] == 1 and "fault of the planner" in doc["error"]
+    assert "internal error" in err and "Traceback" not in err
