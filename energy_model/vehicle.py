@@ -32,6 +32,7 @@ from pathlib import Path
 from typing import Annotated
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic_core import InitErrorDetails, PydanticCustomError
 
 from .checks import first_error
 
@@ -43,6 +44,7 @@ __all__ = [
     "parse_vehicle",
     "parse_battery",
     "read_vehicle_file",
+    "field_error",
     "MAX_TERRAIN_NAME",
 ]
 
@@ -86,12 +88,46 @@ class UnknownTerrainError(VehicleError, KeyError):
         return ValueError.__str__(self)
 
 
+def field_error(model: str, *problems: tuple[tuple, str, object]) -> ValidationError:
+    """A validation error located at fields inside a model, for a model validator to raise.
+
+    A check that needs several fields runs after them, in a model validator, whose errors
+    pydantic locates at the model itself; raised from there, this error keeps its own
+    locations (below the model's: ``["body", "battery", "soc_initial"]`` over HTTP).
+
+    Parameters
+    ----------
+    model : str
+        Name of the model (the error's title).
+    *problems : (loc, message, value)
+        Location of an offending field inside the model (``("soc_initial",)``), what is
+        wrong with it, and its value.
+    """
+    details = [
+        InitErrorDetails(
+            type=PydanticCustomError("value_error", "{message}", {"message": message}),
+            loc=tuple(loc),
+            input=value,
+        )
+        for loc, message, value in problems
+    ]
+    return ValidationError.from_exception_data(model, details)
+
+
 class _Frozen(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False, strict=True)
 
 
 class Battery(_Frozen):
-    """Usable battery window of a vehicle (``soc`` as a fraction 0-1)."""
+    """Usable battery window of a vehicle (``soc`` as a fraction 0-1).
+
+    The start lies at or below the window's top, ``soc_initial <= soc_max``. The planner
+    caps the state of charge at ``soc_max`` after every edge (``s' = min(s - e, soc_max *
+    C)``), so a start above it would report the charge dropped at the cap as energy drawn;
+    such a battery is refused (give ``soc_max >= soc_initial``). A start below the reserve
+    ``soc_min`` is a state the plan can represent: the planner answers it as infeasible,
+    with the reason.
+    """
 
     capacity_wh: float = Field(gt=0, le=1e9, description="Usable capacity [Wh]")
     soc_initial: float = Field(ge=0, le=1, description="State of charge at the start [-]")
@@ -106,6 +142,13 @@ class Battery(_Frozen):
     def _window(self):
         if self.soc_min > self.soc_max:
             raise ValueError(f"soc_min must not exceed soc_max ({self.soc_min} > {self.soc_max})")
+        if self.soc_initial > self.soc_max:
+            message = (
+                f"soc_initial {self.soc_initial} is above soc_max {self.soc_max}: the model "
+                "caps the state of charge at soc_max, so a start above it is not a state the "
+                "plan can represent; give soc_max >= soc_initial"
+            )
+            raise field_error("Battery", (("soc_initial",), message, self.soc_initial))
         return self
 
 

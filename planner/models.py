@@ -2,17 +2,25 @@
 
 Units are in the field names; ``soc`` is a fraction 0-1. The vehicle and its battery are
 defined once, in :mod:`energy_model.vehicle`, and used here as they are.
+
+Every number of a request is a :data:`Number` (or an :data:`Integer`): a JSON number, never a
+string (``"5"``) nor a boolean (``true`` is not 1), as the vehicle and the battery are read;
+a JSON integer is a valid number. Unknown keys are refused everywhere, so a misspelt key
+(``"charger"`` for ``"chargers"``) is an error rather than a field silently dropped.
 """
 
 from __future__ import annotations
 
-from typing import Literal
+import math
+from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import AllowInfNan, BaseModel, ConfigDict, Field, Strict, model_validator
 
-from energy_model.vehicle import MAX_TERRAIN_NAME, Battery, Vehicle
+from energy_model.vehicle import MAX_TERRAIN_NAME, Battery, Vehicle, field_error
 
 __all__ = [
+    "Number",
+    "Integer",
     "MAX_ID_LENGTH",
     "MAX_NODES",
     "MAX_EDGES",
@@ -28,7 +36,16 @@ __all__ = [
     "Answer",
     "MAX_VIA",
     "MAX_DWELL_S",
+    "EDGE_LENGTH_RTOL",
+    "EDGE_LENGTH_ATOL_M",
 ]
+
+Number = Annotated[float, Strict(), AllowInfNan(False)]
+"""A finite JSON number (an integer too); a string or a boolean is refused ("Input should be a
+valid number"), as are NaN and the infinities."""
+
+Integer = Annotated[int, Strict()]
+"""A JSON integer; a string, a boolean or a number with a fraction part is refused."""
 
 
 MAX_ID_LENGTH = 200
@@ -46,6 +63,17 @@ MAX_VIA = 100
 MAX_DWELL_S = 86_400.0
 """Longest standing time at one via stop [s]."""
 
+EDGE_LENGTH_RTOL = 0.01
+"""How far an edge's ``length_m`` may fall short of the distance between its end nodes,
+relative to it: lengths computed with another distance formula (a spherical haversine is up
+to about 0.5 % shorter than the ellipsoid's geodesic) or from a node's height pass."""
+
+EDGE_LENGTH_ATOL_M = 0.5
+"""How far an edge's ``length_m`` may fall short of the distance between its end nodes, on
+top of :data:`EDGE_LENGTH_RTOL` [m]: lengths rounded to whole metres pass."""
+
+_MAX_LENGTH_ERRORS = 20
+
 
 class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
@@ -55,11 +83,11 @@ class NodeSpec(_Strict):
     """A network node, geodetic (``lat_deg``/``lon_deg``) or local (``x_m``/``y_m``)."""
 
     id: str = Field(min_length=1, max_length=MAX_ID_LENGTH, description="Node id")
-    lat_deg: float | None = Field(None, ge=-90, le=90, description="Latitude [deg]")
-    lon_deg: float | None = Field(None, ge=-180, le=180, description="Longitude [deg]")
-    x_m: float | None = Field(None, ge=-1e7, le=1e7, description="Local east [m]")
-    y_m: float | None = Field(None, ge=-1e7, le=1e7, description="Local north [m]")
-    elevation_m: float = Field(
+    lat_deg: Number | None = Field(None, ge=-90, le=90, description="Latitude [deg]")
+    lon_deg: Number | None = Field(None, ge=-180, le=180, description="Longitude [deg]")
+    x_m: Number | None = Field(None, ge=-1e7, le=1e7, description="Local east [m]")
+    y_m: Number | None = Field(None, ge=-1e7, le=1e7, description="Local north [m]")
+    elevation_m: Number = Field(
         0.0, ge=-1.2e4, le=1e4, description="Elevation [m] (deep pits to high passes)"
     )
 
@@ -77,22 +105,26 @@ class NodeSpec(_Strict):
 
 
 class EdgeSpec(_Strict):
-    """A directed edge."""
+    """A directed edge.
+
+    A ``length_m`` may exceed the straight line between the end nodes (a winding track) but
+    not fall short of it: see :class:`NetworkSpec`.
+    """
 
     source: str = Field(min_length=1, max_length=MAX_ID_LENGTH)
     target: str = Field(min_length=1, max_length=MAX_ID_LENGTH)
-    length_m: float | None = Field(
-        None, gt=0, le=1e6, allow_inf_nan=False, description="Length [m]; from geometry when absent"
+    length_m: Number | None = Field(
+        None,
+        gt=0,
+        le=1e6,
+        description="Length [m], at least the horizontal distance between the end nodes; "
+        "from geometry when absent",
     )
     terrain: str = Field(
         min_length=1, max_length=MAX_TERRAIN_NAME, description="Terrain label, a key of vehicle.Kt"
     )
-    speed_mps: float | None = Field(
-        None,
-        gt=0,
-        le=100,
-        allow_inf_nan=False,
-        description="Speed [m/s]; vehicle cruise speed if absent",
+    speed_mps: Number | None = Field(
+        None, gt=0, le=100, description="Speed [m/s]; vehicle cruise speed if absent"
     )
 
 
@@ -100,8 +132,8 @@ class ChargerSpec(_Strict):
     """A charger at a node: constant power, or a piecewise-linear curve of power against SoC."""
 
     node: str = Field(min_length=1, max_length=MAX_ID_LENGTH)
-    power_w: float = Field(gt=0, le=1e8, description="Rated power [W]")
-    curve: list[tuple[float, float]] | None = Field(
+    power_w: Number = Field(gt=0, le=1e8, description="Rated power [W]")
+    curve: list[tuple[Number, Number]] | None = Field(
         None,
         max_length=1000,
         description="[[soc, power_w], ...]: soc increasing in 0-1, power non-increasing",
@@ -126,14 +158,98 @@ class ChargerSpec(_Strict):
         return self
 
 
-class NetworkSpec(BaseModel):
-    """A route network: nodes, directed edges, chargers."""
+class NetworkSpec(_Strict):
+    """A route network: nodes, directed edges, chargers, and optionally a name and a vehicle.
 
-    model_config = ConfigDict(extra="ignore")
+    Unknown keys are refused (a misspelt ``"charger"`` would otherwise drop the chargers).
 
+    An edge's ``length_m`` must not be clearly shorter than the horizontal distance between
+    its end nodes: by more than :data:`EDGE_LENGTH_RTOL` (1 %) of it plus
+    :data:`EDGE_LENGTH_ATOL_M` (0.5 m), which rounding and distance formulas stay within. No
+    track between two points is shorter than the straight line, and a length far below it
+    (``1e-300`` between nodes 800 m apart) gives edges that cost nothing. The distance is the
+    Euclidean one of local ``x_m``/``y_m`` positions, or for geodetic positions the geodesic
+    on the WGS84 ellipsoid, the shortest distance on the ground (the network's local
+    projection, used for lengths left out, stretches distances away from its centre). The
+    error is located at ``edges[i].length_m``. (A length shorter than the elevation change is
+    refused when the network is loaded, :func:`planner.network.load_network`.)
+    """
+
+    name: str | None = Field(None, max_length=200, description="Label, for people")
+    vehicle: Vehicle | None = Field(
+        None,
+        description="A vehicle carried with the network (the benchmark grid's reference "
+        "vehicle), for scenario files that give none; a route query names its own",
+    )
     nodes: list[NodeSpec] = Field(min_length=1, max_length=MAX_NODES)
     edges: list[EdgeSpec] = Field(default_factory=list, max_length=MAX_EDGES)
     chargers: list[ChargerSpec] = Field(default_factory=list, max_length=MAX_NODES)
+
+    @model_validator(mode="after")
+    def _lengths_reach(self):
+        problems = _edge_length_problems(self)
+        if problems:
+            raise field_error("NetworkSpec", *problems[:_MAX_LENGTH_ERRORS])
+        return self
+
+
+def _node_distances_m(spec: NetworkSpec, pairs: list[tuple[int, int]]) -> list[float]:
+    """Horizontal distance between the nodes of each index pair [m] (see :class:`NetworkSpec`)."""
+    nodes = spec.nodes
+    if nodes[0].lat_deg is None:
+        return [
+            math.hypot(nodes[b].x_m - nodes[a].x_m, nodes[b].y_m - nodes[a].y_m) for a, b in pairs
+        ]
+    import numpy as np
+    from pyproj import Geod
+
+    ia = np.fromiter((a for a, _ in pairs), dtype=np.int64, count=len(pairs))
+    ib = np.fromiter((b for _, b in pairs), dtype=np.int64, count=len(pairs))
+    lat = np.array([n.lat_deg for n in nodes], dtype=float)
+    lon = np.array([n.lon_deg for n in nodes], dtype=float)
+    _, _, dist = Geod(ellps="WGS84").inv(lon[ia], lat[ia], lon[ib], lat[ib])
+    return np.asarray(dist, dtype=float).tolist()
+
+
+def _edge_length_problems(spec: NetworkSpec) -> list[tuple[tuple, str, float]]:
+    """The edges whose ``length_m`` is shorter than the horizontal distance between their end
+    nodes (the rule of :class:`NetworkSpec`), as ``(loc, message, length_m)``.
+
+    Networks that cannot be measured are left to :func:`planner.network.load_network`'s
+    checks (duplicate node ids, positions of two kinds or missing, unknown edge ends)."""
+    nodes = spec.nodes
+    geo = [n.lat_deg is not None for n in nodes]
+    local = [n.x_m is not None for n in nodes]
+    if not (all(geo) or all(local)):
+        return []
+    index = {n.id: i for i, n in enumerate(nodes)}
+    if len(index) != len(nodes):
+        return []
+    checked, pairs = [], []
+    for i, e in enumerate(spec.edges):
+        if e.length_m is None:
+            continue
+        a, b = index.get(e.source), index.get(e.target)
+        if a is None or b is None:
+            continue
+        checked.append(i)
+        pairs.append((a, b))
+    if not pairs:
+        return []
+    kind = "geodesic" if all(geo) else "horizontal"
+    problems = []
+    for i, dist in zip(checked, _node_distances_m(spec, pairs), strict=True):
+        e = spec.edges[i]
+        if e.length_m < dist * (1.0 - EDGE_LENGTH_RTOL) - EDGE_LENGTH_ATOL_M:
+            message = (
+                f"{e.length_m!r} m is shorter than the {kind} distance {dist:.3f} m between "
+                f"the positions of its nodes {e.source!r} and {e.target!r}: an edge cannot "
+                f"be shorter than the straight line between its ends ({EDGE_LENGTH_RTOL:.0%} + "
+                f"{EDGE_LENGTH_ATOL_M:g} m tolerance); "
+                "give its length along the ground, or leave length_m out for the straight line"
+            )
+            problems.append((("edges", i, "length_m"), message, e.length_m))
+    return problems
 
 
 class Query(_Strict):
@@ -145,13 +261,13 @@ class Query(_Strict):
     origin: str = Field(min_length=1, max_length=MAX_ID_LENGTH)
     destination: str = Field(min_length=1, max_length=MAX_ID_LENGTH)
     objective: Literal["time", "energy"] = "time"
-    payload_kg: float = Field(0.0, ge=0, allow_inf_nan=False, description="Payload [kg]")
+    payload_kg: Number = Field(0.0, ge=0, description="Payload [kg]")
     via: list[str] = Field(
         default_factory=list,
         max_length=MAX_VIA,
         description="Node ids to visit in this order between origin and destination (a job)",
     )
-    dwell_s: list[float] | None = Field(
+    dwell_s: list[Number] | None = Field(
         None,
         max_length=MAX_VIA,
         description="Standing time at each via stop [s] (loading, dumping); 0 when absent",

@@ -68,6 +68,9 @@ MULTIPART_SCHEMA = {
 
 _FORM_FIELDS = ("vehicle_id", "terrain", "method", "Q", "auto_q", "speed_scale", "include_series")
 
+#: Every field an upload form may have (:data:`MULTIPART_SCHEMA`); any other is refused.
+_KNOWN_FIELDS = frozenset(MULTIPART_SCHEMA["properties"])
+
 
 async def _from_form(request: Request, settings):
     """The request and the uploaded file of a multipart upload (the file is read, with the
@@ -78,9 +81,21 @@ async def _from_form(request: Request, settings):
         raise
     except Exception as exc:  # malformed multipart framing
         raise InvalidInput(f"malformed multipart body: {exc}", ("body",)) from exc
+    unknown = sorted({key for key, _ in form.multi_items()} - _KNOWN_FIELDS)
     upload = form.get("file")
     if not isinstance(upload, UploadFile):
-        raise InvalidInput("upload the trace as the file field", ("body", "file"), type="missing")
+        also = f" (unknown form fields: {', '.join(repr(k) for k in unknown)})" if unknown else ""
+        raise InvalidInput(
+            f"upload the trace as the file field{also}", ("body", "file"), type="missing"
+        )
+    if unknown:  # a misspelt or unsupported field is not silently ignored
+        raise InvalidInput(
+            f"unknown form field{'s' if len(unknown) > 1 else ''} "
+            f"{', '.join(repr(k) for k in unknown)}: an upload takes "
+            f"{', '.join(sorted(_KNOWN_FIELDS))}",
+            ("body", unknown[0]),
+            type="extra_forbidden",
+        )
     fields: dict[str, Any] = {}
     for key in _FORM_FIELDS:
         value = form.get(key)

@@ -4,6 +4,10 @@ Vehicles and batteries are :class:`energy_model.vehicle.Vehicle` and
 :class:`energy_model.vehicle.Battery`; what a calibration needs besides the fitted parameters
 (:data:`VehicleBase`) is derived from ``Vehicle``'s own fields, so the bounds and defaults are
 those of the one vehicle definition.
+
+Every number is a :data:`planner.models.Number` (a finite JSON number; a string such as
+``"5"`` or a boolean is refused: 422 "Input should be a valid number" at the field) or a
+:data:`planner.models.Integer`, and every model refuses unknown keys.
 """
 
 from __future__ import annotations
@@ -22,7 +26,7 @@ from pydantic import (
 )
 
 from energy_model.vehicle import Battery, Vehicle
-from planner.models import MAX_DWELL_S, MAX_ID_LENGTH, MAX_VIA, NetworkSpec
+from planner.models import MAX_DWELL_S, MAX_ID_LENGTH, MAX_VIA, Integer, NetworkSpec, Number
 
 __all__ = [
     "ID_PATTERN",
@@ -44,7 +48,6 @@ __all__ = [
 #: Ids of stored documents: 1-128 characters, letters, digits, ``.``, ``_`` and ``-``.
 ID_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9._-]{0,127}$"
 DocId = Annotated[str, Field(pattern=ID_PATTERN, description="Stored document id")]
-Finite = Annotated[float, Field(allow_inf_nan=False)]
 
 #: Most samples a JSON trace may hold (the service's ``max_trace_points`` may be lower).
 MAX_TRACE_SAMPLES = 1_000_000
@@ -158,14 +161,12 @@ class RouteRequest(_Request):
     origin: str = Field(min_length=1, max_length=200, description="Origin node id")
     destination: str = Field(min_length=1, max_length=200, description="Destination node id")
     objective: Literal["time", "energy"] = "time"
-    payload_kg: float = Field(
-        0.0, ge=0, le=1e7, allow_inf_nan=False, description="Payload [kg], at most 1e7"
-    )
+    payload_kg: Number = Field(0.0, ge=0, le=1e7, description="Payload [kg], at most 1e7")
     via: list[Annotated[str, Field(min_length=1, max_length=MAX_ID_LENGTH)]] = Field(
         default_factory=list, max_length=MAX_VIA, description="Stops visited in order (a job)"
     )
-    dwell_s: list[Annotated[float, Field(ge=0, le=MAX_DWELL_S, allow_inf_nan=False)]] | None = (
-        Field(None, max_length=MAX_VIA, description="Standing time at each via stop [s]")
+    dwell_s: list[Annotated[Number, Field(ge=0, le=MAX_DWELL_S)]] | None = Field(
+        None, max_length=MAX_VIA, description="Standing time at each via stop [s]"
     )
 
     @model_validator(mode="after")
@@ -195,26 +196,26 @@ class TraceIn(_Request):
         },
     )
 
-    time_s: list[Annotated[float, Field(ge=-1e11, le=1e11, allow_inf_nan=False)]] = Field(
+    time_s: list[Annotated[Number, Field(ge=-1e11, le=1e11)]] = Field(
         min_length=2,
         max_length=MAX_TRACE_SAMPLES,
         description="Sample times [s], strictly increasing, |t| <= 1e11",
     )
-    lat_deg: list[Annotated[float, Field(ge=-90, le=90)]] = Field(
+    lat_deg: list[Annotated[Number, Field(ge=-90, le=90)]] = Field(
         max_length=MAX_TRACE_SAMPLES, description="Latitude [deg]"
     )
-    lon_deg: list[Annotated[float, Field(ge=-180, le=180)]] = Field(
+    lon_deg: list[Annotated[Number, Field(ge=-180, le=180)]] = Field(
         max_length=MAX_TRACE_SAMPLES, description="Longitude [deg]"
     )
-    elevation_m: list[Annotated[float, Field(ge=-1e5, le=1e5, allow_inf_nan=False)]] | None = Field(
+    elevation_m: list[Annotated[Number, Field(ge=-1e5, le=1e5)]] | None = Field(
         None, max_length=MAX_TRACE_SAMPLES, description="Height [m], |h| <= 1e5"
     )
-    power_w: list[Annotated[float, Field(ge=-1e9, le=1e9, allow_inf_nan=False)]] | None = Field(
+    power_w: list[Annotated[Number, Field(ge=-1e9, le=1e9)]] | None = Field(
         None,
         max_length=MAX_TRACE_SAMPLES,
         description="Measured electrical power, if monitored [W], |P| <= 1e9",
     )
-    speed_mps: list[Annotated[float, Field(ge=0, le=1e3, allow_inf_nan=False)]] | None = Field(
+    speed_mps: list[Annotated[Number, Field(ge=0, le=1e3)]] | None = Field(
         None,
         max_length=MAX_TRACE_SAMPLES,
         description="An independent speed over ground (on-board / CAN, a receiver's Doppler "
@@ -272,7 +273,7 @@ class EstimateRequest(_Request):
         description="Which vehicle.Kt entry applies; needed when the vehicle has several",
     )
     method: Method = Field("proposed", description="Velocity estimator")
-    Q: int | None = Field(
+    Q: Integer | None = Field(
         None, ge=1, le=200, description="Queue size; chosen from the trace if absent (auto_q)"
     )
     auto_q: AutoQ = Field(
@@ -283,11 +284,10 @@ class EstimateRequest(_Request):
         "or for NMEA uploads the receiver's RMC speed over ground; needs that channel, not "
         'with Q, nor with method "two_point", whose Q is 1)',
     )
-    speed_scale: float = Field(
+    speed_scale: Number = Field(
         1.0,
         gt=0.5,
         lt=2.0,
-        allow_inf_nan=False,
         description="Factor mapping GNSS speeds (and accelerations, distance) onto the speed "
         "scale the vehicle was calibrated on: a calibration's gnss_speed_scale (on-board per "
         "GNSS distance of its trips); 1 leaves them [-]",
@@ -319,11 +319,16 @@ class ObservationRecordIn(_Request):
 
     source: str = Field(min_length=1, max_length=128)
     target: str = Field(min_length=1, max_length=128)
-    payload_class: int = Field(ge=0, le=1_000_000)
-    payload_bin_kg: float = Field(250.0, gt=0, le=1e7, allow_inf_nan=False)
-    count: int = Field(ge=1, le=10**12)
-    mean_energy_wh: float = Field(ge=-1e9, le=1e9, allow_inf_nan=False)
-    m2_wh2: float = Field(0.0, ge=0, le=1e30, allow_inf_nan=False)
+    payload_class: Integer = Field(ge=0, le=1_000_000)
+    payload_bin_kg: Number = Field(250.0, gt=0, le=1e7)
+    count: Integer = Field(ge=1, le=10**12)
+    mean_energy_wh: Number = Field(
+        ge=-1e9,
+        le=1e9,
+        description="Mean battery energy of a traversal [Wh]; physically bounded by the edge "
+        "(api.services.observations.energy_bounds_wh)",
+    )
+    m2_wh2: Number = Field(0.0, ge=0, le=1e30)
 
 
 class ObservationRequest(_Request):
@@ -347,9 +352,7 @@ class ObservationRequest(_Request):
     )
     vehicle: Vehicle | None = Field(None, description="Inline vehicle (or give vehicle_id)")
     vehicle_id: DocId | None = Field(None, description="Id of a stored vehicle")
-    payload_kg: float = Field(
-        0.0, ge=0, le=1e7, allow_inf_nan=False, description="Payload [kg], at most 1e7"
-    )
+    payload_kg: Number = Field(0.0, ge=0, le=1e7, description="Payload [kg], at most 1e7")
 
     @model_validator(mode="after")
     def _one_vehicle(self):
@@ -365,12 +368,8 @@ class ObservationRequest(_Request):
 class CalibrationTrial(_Request):
     """One trial with electrical monitoring, reduced to its means."""
 
-    mean_speed_mps: float = Field(
-        gt=0, le=1000, allow_inf_nan=False, description="Mean speed [m/s]"
-    )
-    mean_power_w: float = Field(
-        ge=-1e9, le=1e9, allow_inf_nan=False, description="Mean electrical power [W]"
-    )
+    mean_speed_mps: Number = Field(gt=0, le=1000, description="Mean speed [m/s]")
+    mean_power_w: Number = Field(ge=-1e9, le=1e9, description="Mean electrical power [W]")
     terrain: str = Field(min_length=1, max_length=100, description="Terrain label")
 
 
@@ -439,11 +438,10 @@ class CalibrationRequest(_Request):
         description='With series: speed and acceleration from the positions ("gnss") or from '
         "every series' speed_mps channel (\"speed\", the vehicle's own speed)",
     )
-    fallback_Km: float | None = Field(
+    fallback_Km: Number | None = Field(
         None,
         ge=0,
         le=1e3,
-        allow_inf_nan=False,
         description="With trials: copper-loss coefficient to fall back on when the trials do "
         "not identify Km; the fit restarts from it, else holds Km fixed at it [W/N^2]",
     )

@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+import json
+
 from energy_model.trace import Trace
 
 from ..core.errors import numeric_failures
@@ -60,16 +62,32 @@ def parse_estimate_json(raw: bytes, max_points: int) -> tuple[EstimateRequest, T
     return req, trace_from_model(req.trace)
 
 
+#: Upload form fields that hold numbers (form fields are text).
+_NUMBER_FIELDS = ("Q", "speed_scale")
+
+
+def _form_number(text):
+    """A form field's text read as a JSON number, else the text itself (which the model then
+    refuses as not a number: ``"true"`` is not 1)."""
+    try:
+        value = json.loads(text)
+    except (TypeError, ValueError):
+        return text
+    return value if isinstance(value, int | float) and not isinstance(value, bool) else text
+
+
 def parse_estimate_fields(fields: dict) -> EstimateRequest:
     """The non-file fields of an upload, validated by the JSON model (a placeholder trace
-    stands in for the file).
+    stands in for the file); ``Q`` and ``speed_scale`` are read as JSON numbers (``NaN`` is
+    refused as the JSON model refuses it).
 
     Raises
     ------
     pydantic.ValidationError
     """
     placeholder = {"time_s": [0.0, 1.0], "lat_deg": [0.0, 0.0], "lon_deg": [0.0, 0.0]}
-    return EstimateRequest.model_validate({**fields, "trace": placeholder})
+    values = {k: _form_number(v) if k in _NUMBER_FIELDS else v for k, v in fields.items()}
+    return EstimateRequest.model_validate({**values, "trace": placeholder})
 
 
 def estimate(repository: Repository, req: EstimateRequest, trace: Trace, source: str) -> dict:

@@ -88,6 +88,7 @@ def test_battery_accepted_iff_physical(capacity, soc_initial, soc_min, soc_max):
         and unit(soc_min)
         and unit(soc_max)
         and soc_min <= soc_max
+        and soc_initial <= soc_max
     )
     try:
         b = Battery.model_validate(body)
@@ -95,7 +96,7 @@ def test_battery_accepted_iff_physical(capacity, soc_initial, soc_min, soc_max):
         assert not valid
     else:
         assert valid
-        assert b.soc_min <= b.soc_max and b.capacity_wh > 0
+        assert b.soc_min <= b.soc_max and b.soc_initial <= b.soc_max and b.capacity_wh > 0
 
 
 @st.composite

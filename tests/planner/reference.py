@@ -634,7 +634,8 @@ def random_query(
     need = max(need, 20.0)
     usable = float(rng.uniform(*usable_range)) * need
     capacity = usable / (soc_max - soc_min)
-    soc_initial = min(1.0, soc_min + float(rng.uniform(0.4, 1.4)) * need / capacity)
+    # a start above soc_max is refused by the battery model: at most a full window
+    soc_initial = min(soc_max, soc_min + float(rng.uniform(0.4, 1.4)) * need / capacity)
     query["battery"] = {
         "capacity_wh": capacity,
         "soc_initial": soc_initial,

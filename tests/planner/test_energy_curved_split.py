@@ -133,9 +133,11 @@ def diamond_case(rng, layers=4):
         return [[0.0, p], [k1, p1], [k2, p2], [1.0, min(p2, p * 0.1)]]
 
     for k in range(1, layers + 1):
-        x = 3000.0 * k
-        for side, y in (("a", 800.0), ("b", -800.0)):
-            nodes.append({"id": f"{side}{k}", "x_m": x - 1500.0, "y_m": y})
+        # laid out within the edge lengths (1400 m and more): no edge is shorter than the
+        # straight line between its ends
+        x = 2000.0 * k
+        for side, y in (("a", 500.0), ("b", -500.0)):
+            nodes.append({"id": f"{side}{k}", "x_m": x - 1000.0, "y_m": y})
         nodes.append({"id": f"m{k}", "x_m": x, "y_m": 0.0})
         length_in, length_out = float(rng.uniform(1400, 2200)), float(rng.uniform(1400, 2200))
         v_in, v_out = float(rng.uniform(8, 14)), float(rng.uniform(8, 14))

@@ -17,8 +17,11 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from pydantic import ValidationError
 
+import planner
 from planner.convex import flow_lp
+from planner.errors import NetworkFormatError
 from planner.models import Battery
 
 from .reference import (
@@ -355,8 +358,9 @@ def test_planner_equals_brute_force_with_many_chargers_and_small_batteries():
     assert not bad, _describe(bad)
 
 
-# The smallest disagreement found by the stress set: the battery starts above soc_max at an
-# origin charger; charging 69.7 Wh at n1 (48.7 kW) reaches n3 with exactly the reserve.
+# The smallest disagreement the stress set once found: the battery started above soc_max at
+# an origin charger. Such a start is refused now (the model caps the charge at soc_max, so it
+# is not a state a plan can represent); the case stays, started at soc_max.
 START_ABOVE_CAP = {
     "network": {
         "nodes": [
@@ -451,12 +455,22 @@ START_ABOVE_CAP = {
 }
 
 
-def test_start_above_soc_max_at_an_origin_charger():
+def test_start_above_soc_max_at_an_origin_charger_is_refused():
     q = START_ABOVE_CAP
+    with pytest.raises(ValidationError) as err:
+        Battery(**q["battery"])
+    assert [e["loc"] for e in err.value.errors()] == [("soc_initial",)]
+    assert "above soc_max" in err.value.errors()[0]["msg"]
+    with pytest.raises(NetworkFormatError, match="battery.soc_initial: .* above soc_max"):
+        planner.plan(q)
+
+
+def test_start_at_soc_max_at_an_origin_charger():
+    q = {**START_ABOVE_CAP, "battery": dict(START_ABOVE_CAP["battery"])}
+    q["battery"]["soc_initial"] = q["battery"]["soc_max"]
     net = ref_network(q["network"], q["vehicle"], q["payload_kg"])
     bat = Battery(**q["battery"])
     ref = brute_force(net, bat, q["origin"], q["destination"], q["objective"])
     assert ref.feasible and ref.best.walk == ["n0", "n1", "n3"]
-    np.testing.assert_allclose(ref.best.charge_wh[1], 69.6719, atol=1e-3)
     bad, _, _ = _planner_disagreements([(q, net, bat, ref)])
     assert not bad, _describe(bad)

@@ -14,6 +14,7 @@ import math
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
+from pydantic import ValidationError
 
 import planner
 from planner.errors import NetworkFormatError, UnknownNode
@@ -223,17 +224,36 @@ def test_infeasible_job_is_an_answer():
     assert_allclose(ans.extra_start_energy_wh, need - 0.2 * 20_000.0, rtol=1e-9)
 
 
-def test_standing_at_the_origin_above_soc_max_keeps_the_charge():
-    """Starting above soc_max, a dwell at the origin draws the auxiliaries only (standing
-    never meets the charging cap): the same answer as the start SoC less that energy."""
+def test_a_job_starting_above_soc_max_is_refused():
+    """A start above soc_max is not a state the plan can represent (the state of charge is
+    capped at soc_max after every edge, so the charge dropped at the cap would be reported as
+    energy drawn): the query is refused, naming battery.soc_initial, with or without via."""
     q = line_job()
     q["destination"] = "d"
     q["battery"] = {"capacity_wh": 5000.0, "soc_initial": 0.95, "soc_min": 0.1, "soc_max": 0.8}
     q["via"], q["dwell_s"] = ["a"], [360.0]
+    for query in (q, {k: v for k, v in q.items() if k not in ("via", "dwell_s")}):
+        with pytest.raises(NetworkFormatError) as err:
+            planner.plan(query)
+        assert err.value.field == "battery.soc_initial"
+        assert "soc_initial 0.95 is above soc_max 0.8" in str(err.value)
+        assert "give soc_max >= soc_initial" in str(err.value)
+    with pytest.raises(ValidationError) as err:
+        Battery(**q["battery"])
+    assert [e["loc"] for e in err.value.errors()] == [("soc_initial",)]
+
+
+def test_standing_at_the_origin_at_soc_max_keeps_the_charge():
+    """Starting at soc_max, a dwell at the origin draws the auxiliaries only (standing never
+    meets the charging cap): the same answer as the start SoC less that energy."""
+    q = line_job()
+    q["destination"] = "d"
+    q["battery"] = {"capacity_wh": 5000.0, "soc_initial": 0.8, "soc_min": 0.1, "soc_max": 0.8}
+    q["via"], q["dwell_s"] = ["a"], [360.0]
     job = planner.plan(q).model_dump()
     lost = 1000.0 * 360.0 / 3600.0
     plain = {k: v for k, v in q.items() if k not in ("via", "dwell_s")}
-    plain["battery"] = {**q["battery"], "soc_initial": 0.95 - lost / 5000.0}
+    plain["battery"] = {**q["battery"], "soc_initial": 0.8 - lost / 5000.0}
     ref = planner.plan(plain).model_dump()
     assert job["path"] == ref["path"]
     assert_allclose(job["energy_wh"], ref["energy_wh"] + lost, rtol=1e-12)

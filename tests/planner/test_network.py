@@ -24,7 +24,6 @@ LOCAL = {
         {"source": "b", "target": "c", "length_m": 420.0, "terrain": "track"},
     ],
     "chargers": [{"node": "c", "power_w": 11000.0}],
-    "vehicle": {"ignored": True},
 }
 
 

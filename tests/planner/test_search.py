@@ -255,11 +255,12 @@ def test_extra_start_energy_is_the_least_that_would_do(seed):
     assert extra > 0
     assert "not enough energy" in ans.reason and f"{extra:.1f}" in ans.reason
     C = battery["capacity_wh"]
+    # a start above soc_max is refused by the battery model: tried within the window only
     more = dict(battery, soc_initial=battery["soc_initial"] + (extra + 1e-6 * C) / C)
-    if more["soc_initial"] <= 1.0:
+    if more["soc_initial"] <= battery["soc_max"]:
         assert plan(dict(q, battery=more), network=net).feasible
     less = dict(battery, soc_initial=battery["soc_initial"] + (extra - 1e-4 * C) / C)
-    if less["soc_initial"] <= 1.0:
+    if less["soc_initial"] <= battery["soc_max"]:
         assert not plan(dict(q, battery=less), network=net).feasible
 
 
@@ -616,14 +617,14 @@ def test_observations_adjust_edge_energies():
 
 @pytest.mark.parametrize("objective", ["time", "energy"])
 def test_slower_charger_after_a_faster_one_without_slack(objective):
-    # starts above soc_max at a fast origin charger: no slack there, the slower charger at v1
+    # starts at soc_max at a fast origin charger: no slack there, the slower charger at v1
     # must still be usable
     net = line_net(
         [0, 0, 0], chargers=[{"node": "v0", "power_w": 50000.0}, {"node": "v1", "power_w": 10000.0}]
     )
     e = edge_energy_wh(net, VEHICLE)
     C = float(e[0] + e[1]) * 0.8
-    bat = {"capacity_wh": C, "soc_initial": 0.98, "soc_min": 0.05, "soc_max": 0.9}
+    bat = {"capacity_wh": C, "soc_initial": 0.9, "soc_min": 0.05, "soc_max": 0.9}
     ans = plan(query("v0", "v2", bat, objective), network=net)
     assert ans.feasible, ans.reason
     (stop,) = ans.charging_stops
@@ -634,10 +635,10 @@ def test_slower_charger_after_a_faster_one_without_slack(objective):
         e,
         edge_time_s(net, VEHICLE),
         {"v0": 50000.0, "v1": 10000.0},
-        dict(bat, soc_initial=0.98),
+        bat,
         objective,
     )
-    # the LP caps the departure at the origin; with no charge there it is the same walk
+    # the fixed-walk LP of the same walk
     if lp[0]:
         cost = ans.total_time_s if objective == "time" else ans.energy_wh
         assert_allclose(cost, lp[1], rtol=1e-9)
