@@ -1327,38 +1327,29 @@ def _plan_indexed(net, e, tau, chargers, battery, o, d, objective, engine):
             reason=f"unreachable: no path from {src!r} to {dst!r}",
             unreachable=True,
         )
-    if found is None and objective == "time" and _has_curves(chargers):
-        # curved chargers: exact least time by charging function propagation
+    if found is None and _has_curves(chargers):
+        # curved chargers, exact by charging function propagation: least time, or least
+        # energy and then least time over every walk of that energy (the drawn energy on
+        # each label)
         if search.energy_to_go is None or search.energy_bounds_partial:
             search.prepare_energy()
         ps = ProfileSearch(
             net, e, tau, chargers, battery, o, d, search.time_to_go, search.energy_to_go
         )
-        lab = ps.run()
+        lab = ps.run() if objective == "time" else ps.run_energy()
         if not ps.overflow:
             if lab is None:
                 return _infeasible_energy(net, e, chargers, battery, o, d, None)
             edges, stops = ps.walk_of(lab)
             sim = _repair_and_simulate(net, e, tau, chargers, battery, edges, stops)
-            return sim, "time-optimal (exact: charging functions propagated over curved chargers)"
-    if found is None and objective == "energy" and _has_curves(chargers):
-        # curved chargers: least energy, then least time over every walk of that energy, by
-        # charging function propagation with the drawn energy on each label
-        if search.energy_to_go is None or search.energy_bounds_partial:
-            search.prepare_energy()
-        ps = ProfileSearch(
-            net, e, tau, chargers, battery, o, d, search.time_to_go, search.energy_to_go
-        )
-        lab = ps.run_energy()
-        if not ps.overflow:
-            if lab is None:
-                return _infeasible_energy(net, e, chargers, battery, o, d, None)
-            edges, stops = ps.walk_of(lab)
-            sim = _repair_and_simulate(net, e, tau, chargers, battery, edges, stops)
-            return sim, (
-                "energy-optimal (exact: least energy, then least time over every walk of that "
-                "energy; charging functions propagated over curved chargers)"
-            )
+            if objective == "time":
+                reason = "time-optimal (exact: charging functions propagated over curved chargers)"
+            else:
+                reason = (
+                    "energy-optimal (exact: least energy, then least time over every walk of "
+                    "that energy; charging functions propagated over curved chargers)"
+                )
+            return sim, reason
     if found is None:
         if search.energy_to_go is None or search.energy_bounds_partial:
             search.prepare_energy()

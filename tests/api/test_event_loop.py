@@ -121,6 +121,19 @@ def test_health_answers_while_a_slow_operation_runs(server, monkeypatch, operati
     assert done["health"] - started < SLOW_S / 4  # not queued behind the slow one
 
 
+def _post_while_probing_health(client, path: str, body: dict):
+    """POST ``body`` to ``path`` and, while it is answered, ``GET /healthz`` again and again
+    (each answered 200 "ok"): the response and how many health answers came before it."""
+    with ThreadPoolExecutor(1) as pool:
+        slow = pool.submit(client.post, path, json=body)
+        answered_meanwhile = 0
+        while not slow.done():
+            h = client.get("/healthz")
+            assert h.status_code == 200 and h.json()["status"] == "ok"
+            answered_meanwhile += not slow.done()
+        return slow.result(300), answered_meanwhile
+
+
 def test_an_estimate_in_a_worker_process_answers_as_in_a_thread_while_health_answers(tmp_path):
     """With a database file, ``evplan serve`` computes estimates in worker processes: the
     answer is the one the threads give (an in-memory app), and ``/healthz`` keeps answering
@@ -146,14 +159,7 @@ def test_an_estimate_in_a_worker_process_answers_as_in_a_thread_while_health_ans
             missing = c.post("/v1/estimates", json={**small, "vehicle_id": "ghost"})
             assert missing.status_code == 404
             assert missing.json()["detail"][0]["loc"] == ["body", "vehicle_id"]
-            with ThreadPoolExecutor(1) as pool:
-                slow = pool.submit(c.post, "/v1/estimates", json=big)
-                answered_meanwhile = 0
-                while not slow.done():
-                    h = c.get("/healthz")
-                    assert h.status_code == 200 and h.json()["status"] == "ok"
-                    answered_meanwhile += not slow.done()
-                r = slow.result(300)
+            r, answered_meanwhile = _post_while_probing_health(c, "/v1/estimates", big)
         assert r.status_code == 200, r.text
         assert r.json() == in_thread[1]
         assert answered_meanwhile >= 3
@@ -214,14 +220,7 @@ def test_a_route_with_curved_chargers_runs_in_a_worker_process_while_health_answ
             r = c.post("/v1/routes", json=plain)
             assert r.status_code == 200 and r.json() == in_thread[0]
             assert child_pids(srv.proc.pid) == []  # answered in a thread
-            with ThreadPoolExecutor(1) as pool:
-                slow = pool.submit(c.post, "/v1/routes", json=job)
-                answered_meanwhile = 0
-                while not slow.done():
-                    h = c.get("/healthz")
-                    assert h.status_code == 200 and h.json()["status"] == "ok"
-                    answered_meanwhile += not slow.done()
-                r = slow.result(300)
+            r, answered_meanwhile = _post_while_probing_health(c, "/v1/routes", job)
             assert r.status_code == 200, r.text
             assert r.json() == in_thread[1]
             assert len(child_pids(srv.proc.pid)) >= 2  # the worker processes
