@@ -63,10 +63,14 @@ MAX_VIA = 100
 MAX_DWELL_S = 86_400.0
 """Longest standing time at one via stop [s]."""
 
-EDGE_LENGTH_RTOL = 0.01
+EDGE_LENGTH_RTOL = 0.1
 """How far an edge's ``length_m`` may fall short of the distance between its end nodes,
 relative to it: lengths computed with another distance formula (a spherical haversine is up
-to about 0.5 % shorter than the ellipsoid's geodesic) or from a node's height pass."""
+to about 0.5 % shorter than the ellipsoid's geodesic), schematic networks whose positions
+are drawn to a map (the standard benchmark grid's fixed 500 m edges drift from its
+positions by 1.1 % at 300 x 300 nodes, about 4 % at 1000 x 1000) pass; a length a tenth or
+more below the straight line is no rounding, and one of ``1e-300`` m gives edges that cost
+nothing."""
 
 EDGE_LENGTH_ATOL_M = 0.5
 """How far an edge's ``length_m`` may fall short of the distance between its end nodes, on
@@ -164,7 +168,7 @@ class NetworkSpec(_Strict):
     Unknown keys are refused (a misspelt ``"charger"`` would otherwise drop the chargers).
 
     An edge's ``length_m`` must not be clearly shorter than the horizontal distance between
-    its end nodes: by more than :data:`EDGE_LENGTH_RTOL` (1 %) of it plus
+    its end nodes: by more than :data:`EDGE_LENGTH_RTOL` (10 %) of it plus
     :data:`EDGE_LENGTH_ATOL_M` (0.5 m), which rounding and distance formulas stay within. No
     track between two points is shorter than the straight line, and a length far below it
     (``1e-300`` between nodes 800 m apart) gives edges that cost nothing. The distance is the

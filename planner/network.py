@@ -551,7 +551,7 @@ def load_network(source) -> Network:
     Parameters
     ----------
     source : str, pathlib.Path, dict, NetworkSpec, networkx.DiGraph or Network
-        A path to a JSON file (the planner format; extra top-level keys are ignored), a GeoJSON
+        A path to a JSON file (the planner format; unknown keys are refused), a GeoJSON
         FeatureCollection (``.geojson`` or a JSON object with ``"type": "FeatureCollection"``),
         a GraphML file (``.graphml``; chargers as node attributes ``charger_power_w`` and
         optional ``charger_curve`` as a JSON string), or the same content in memory.

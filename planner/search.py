@@ -1055,18 +1055,6 @@ def plan(query, network=None, *, observations=None, engine: str = "compiled") ->
     names = [q.origin, *q.via, q.destination]
     C = battery.capacity_wh
     aux_w = q.vehicle.auxiliary_power_w
-    # Standing never meets the charging cap; only a start above soc_max could, when the job
-    # begins with dwells at the origin: those are taken off the start SoC before the search.
-    lead = []
-    if battery.soc_initial > battery.soc_max:
-        while via and via[0] == o:
-            via.pop(0)
-            lead.append(dwell.pop(0))
-    if lead:
-        s_lead = [
-            battery.soc_initial * C - aux_w * sum(lead[:i]) / 3600.0 for i in range(len(lead) + 1)
-        ]
-        battery = battery.model_copy(update={"soc_initial": s_lead[-1] / C})
     lc = layered_network(net, via, dwell, e, tau, chargers, aux_w, o, d)
     out = _plan_indexed(
         lc.net,
@@ -1144,24 +1132,6 @@ def plan(query, network=None, *, observations=None, engine: str = "compiled") ->
     else:
         sim, reason = out
         ans = _job_answer(lc, sim, battery, dwell, reason)
-    if lead:
-        legs = [
-            Leg(
-                origin=q.origin,
-                destination=q.origin,
-                path=[q.origin],
-                energy_wh=s_lead[i] - s_lead[i + 1],
-                drive_time_s=0.0,
-                charge_time_s=0.0,
-                dwell_s=lead[i],
-                soc_arrival=s_lead[i] / C,
-            )
-            for i in range(len(lead))
-        ]
-        ans.legs = legs + ans.legs
-        ans.energy_wh += s_lead[0] - s_lead[-1]
-        ans.dwell_time_s += sum(lead)
-        ans.total_time_s += sum(lead)
     return ans
 
 
@@ -1443,6 +1413,17 @@ def _infeasible_energy(net, e, chargers, battery, o, d, why) -> Answer:
                 f"not enough energy: {dst!r} cannot be reached from {src!r} even starting "
                 f"at soc_max ({battery.soc_max}); some leg between chargers needs more than "
                 f"the usable window of {cap - smin:.1f} Wh"
+            ),
+        )
+    if need_o > cap + 1e-9 * C:
+        # no start the battery can hold (at most soc_max) would do
+        return Answer(
+            feasible=False,
+            unreachable=False,
+            reason=(
+                f"not enough energy: {dst!r} cannot be reached from {src!r} even starting "
+                f"at soc_max ({battery.soc_max}): it would need a start of {need_o:.1f} Wh "
+                f"({need_o / C:.4f}), above the {cap:.1f} Wh the battery holds at soc_max"
             ),
         )
     extra = max(0.0, need_o - s0)

@@ -22,8 +22,8 @@ Computations (route searches, estimates, calibrations, observations) run in a bo
 of threads beside the event loop: --work-workers at once, --work-queue waiting, each within
 --work-budget-s seconds; past these limits a request gets 503 naming the limit, while
 /healthz and stored-document reads keep answering. With a database file or server, trace
-estimates run in --work-workers worker processes of their own (--no-work-processes: in
-the threads).
+estimates and route searches that run in Python (curved chargers, multi-stop jobs) run in
+--work-workers worker processes of their own (--no-work-processes: in the threads).
 
 examples:
   evplan serve --db evplan.sqlite
@@ -120,7 +120,8 @@ def add_arguments(parser) -> None:
         "--no-work-processes",
         action="store_true",
         default=None,
-        help="compute estimates in the worker threads of the server process, not in worker "
+        help="compute estimates and curved or multi-stop route searches in the worker threads "
+        "of the server process, not in worker "
         f"processes (${Settings.environment_name('work_processes')}=false)",
     )
     parser.add_argument(

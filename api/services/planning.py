@@ -9,7 +9,7 @@ from energy_model.checks import format_location, parse_location
 from energy_model.vehicle import Battery, VehicleError
 from planner.errors import PlannerError
 
-from ..core.errors import InvalidInput, NotFound, numeric_failures
+from ..core.errors import InvalidInput, numeric_failures
 from ..schemas.requests import RouteRequest
 from ..schemas.responses import RouteAnswer
 from .repository import NETWORK, OBSERVATIONS, VEHICLE, Repository
@@ -93,14 +93,14 @@ def searches_in_python(repository: Repository, req: RouteRequest) -> bool:
     """Whether the request's search runs in Python for long stretches: a multi-stop job, or
     a network with curved chargers (charging function propagation); the others run in the
     compiled kernels, which release the interpreter. A stored network is loaded (and
-    cached) to tell; an unknown id is left to :func:`plan_route` to answer."""
+    cached) to tell; an unknown or invalid one is left to :func:`plan_route` to answer."""
     if req.via:
         return True
     if req.network is not None:
         return any(c.curve for c in req.network.chargers)
     try:
         network = repository.network(req.network_id, ("body", "network_id"))
-    except NotFound:
+    except Exception:  # noqa: BLE001 - unknown or invalid: plan_route answers it, located
         return False
     return any(c.curve for c in network.chargers.values())
 

@@ -300,7 +300,7 @@ def test_a_record_names_an_edge_of_the_network(client):
 # --------------------------------------------------------------------------------------------
 # edges no shorter than the straight line between their nodes
 # --------------------------------------------------------------------------------------------
-@pytest.mark.parametrize("length", [1e-300, 1.0, 390.0])
+@pytest.mark.parametrize("length", [1e-300, 1.0, 359.0])
 def test_edge_shorter_than_its_nodes_distance_is_refused(client, length):
     net = small_network()  # A -> B: 400 m apart
     net["edges"][0]["length_m"] = length
@@ -314,10 +314,10 @@ def test_edge_shorter_than_its_nodes_distance_is_refused(client, length):
     )
 
 
-@pytest.mark.parametrize("length", [396.0, 399.99, 400.0, 1000.0])
+@pytest.mark.parametrize("length", [360.0, 396.0, 399.99, 400.0, 1000.0])
 def test_edge_lengths_within_the_tolerance_or_longer_are_kept(client, length):
     net = small_network()
-    net["edges"][0]["length_m"] = length  # 1 % + 0.5 m below 400 m is 395.5 m
+    net["edges"][0]["length_m"] = length  # 10 % + 0.5 m below 400 m is 359.5 m
     assert client.put("/v1/networks/ok", json=net).status_code == 201
 
 

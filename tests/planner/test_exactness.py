@@ -113,7 +113,8 @@ def _planner_disagreements(cases):
                 need = least_start_wh(net, bat, q["origin"], q["destination"])
                 extra = ans.get("extra_start_energy_wh")
                 s0 = bat.soc_initial * bat.capacity_wh
-                if math.isinf(need):
+                if math.isinf(need) or need > bat.soc_max * bat.capacity_wh * (1 + 1e-9):
+                    # no start within the window would do (none above soc_max is a state)
                     if extra is not None:
                         problem = f"extra_start_energy_wh {extra} but no start SoC would do"
                 elif extra is None or not math.isclose(

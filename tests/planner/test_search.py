@@ -255,6 +255,8 @@ def test_extra_start_energy_is_the_least_that_would_do(seed):
     assert extra > 0
     assert "not enough energy" in ans.reason and f"{extra:.1f}" in ans.reason
     C = battery["capacity_wh"]
+    # the advice is a start the battery can hold (it had advised starts above soc_max)
+    assert battery["soc_initial"] + extra / C <= battery["soc_max"] + 1e-9
     # a start above soc_max is refused by the battery model: tried within the window only
     more = dict(battery, soc_initial=battery["soc_initial"] + (extra + 1e-6 * C) / C)
     if more["soc_initial"] <= battery["soc_max"]:
@@ -682,7 +684,10 @@ PING_PONG = json.loads(
 def test_search_with_revisited_curved_chargers_terminates(engine):
     ans = plan(PING_PONG, engine=engine)
     assert not ans.feasible and ans.unreachable is False
-    assert ans.extra_start_energy_wh > 0
+    # even a full window would not do: no extra start energy to advise (a start above
+    # soc_max is no state of the battery)
+    assert ans.extra_start_energy_wh is None
+    assert "even starting at soc_max" in ans.reason and "would need a start of" in ans.reason
 
 
 # ----------------------------------------------------------------------------- package hygiene

@@ -103,7 +103,7 @@ def _short(length) -> dict:
     return _set(("edges", 0, "length_m"), length)
 
 
-@pytest.mark.parametrize("length", [1e-300, 1e-3, 4.0, 700.0, 791.4])
+@pytest.mark.parametrize("length", [1e-300, 1e-3, 4.0, 700.0, 719.4])
 def test_an_edge_shorter_than_its_nodes_distance_is_refused(length):
     with pytest.raises(ValidationError) as err:
         NetworkSpec.model_validate(_short(length))
@@ -151,7 +151,7 @@ def test_geodetic_lengths_are_checked_against_the_geodesic():
     dist = Geod(ellps="WGS84").inv(117.221, -31.645, 117.3, -31.6)[2]
     edges = [{"source": "a", "target": "b", "terrain": "t", "length_m": dist}]
     assert math.isclose(load_network({"nodes": nodes, "edges": edges}).length_m[0], dist)
-    edges[0]["length_m"] = 0.9 * dist
+    edges[0]["length_m"] = 0.8 * dist
     with pytest.raises(NetworkFormatError, match="geodesic distance") as err:
         load_network({"nodes": nodes, "edges": edges})
     assert err.value.field == "edges[0].length_m"
