@@ -2,6 +2,7 @@
 """Liveness and cheap requests while the worker pool is saturated, and a cold start.
 
     python benchmarks/api_load.py [--probes 300] [--slow-clients 4] [--trace-points 50000]
+                                  [--slow estimate|curved-route] [--grid-n 200]
                                   [--work-workers 2] [--no-work-processes] [--no-cold] [--json]
 
 Steps, all in one run, against ``evplan serve`` in a subprocess on 127.0.0.1 (fresh SQLite
@@ -18,8 +19,10 @@ file, one uvicorn worker):
    their ratio, and how many slow requests were answered 200 or 503 (queue full / over
    budget). The estimates run in worker processes (the server's default with a database
    file); ``--no-work-processes`` runs them in the server's worker threads instead, for the
-   comparison. The machine's load average is printed with the figures: other programs
-   competing for the cores lengthen both columns.
+   comparison. ``--slow curved-route`` posts time queries across a stored ``--grid-n``
+   grid with a curved charger on every third node instead (searched in Python, by charging
+   function propagation: in worker processes too). The machine's load average is printed
+   with the figures: other programs competing for the cores lengthen both columns.
 
 The goal is a ``/healthz`` p99 under 50 ms while slow work runs.
 """
@@ -134,6 +137,23 @@ def cold_start(tmp: str, grid: dict, vehicle: dict) -> dict:
     }
 
 
+def _curved_route(url: str, n: int) -> tuple[str, bytes]:
+    """Store the N x N grid with a curved charger on every third node; the path and body of
+    a time query across it (its search runs in Python: charging function propagation)."""
+    net = grid_network(n)
+    vehicle = net.pop("vehicle")
+    curve = [[0.0, 20000.0], [0.5, 20000.0], [0.8, 12000.0], [1.0, 4000.0]]
+    ids = [node["id"] for node in net["nodes"]]
+    net["chargers"] = [{"node": k, "power_w": 20000.0, "curve": curve} for k in ids[::3]]
+    with httpx.Client(base_url=url, timeout=600) as c:
+        assert c.put("/v1/networks/curved", json=net).status_code in (200, 201)
+        assert c.put("/v1/vehicles/grid", json=vehicle).status_code in (200, 201)
+    battery = {"capacity_wh": 3000.0, "soc_initial": 0.12, "soc_min": 0.1, "soc_max": 1.0}
+    query = {"network_id": "curved", "vehicle_id": "grid", "battery": battery,
+             "origin": ids[0], "destination": ids[-1], "payload_kg": 1500.0}  # fmt: skip
+    return "/v1/routes", json.dumps(query).encode()
+
+
 def saturation(tmp: str, args) -> dict:
     flags = ["--work-workers", str(args.work_workers), "--work-queue", "8"]
     if args.no_work_processes:
@@ -144,23 +164,25 @@ def saturation(tmp: str, args) -> dict:
             assert c.put("/v1/vehicles/ute", json=one_terrain()).status_code in (200, 201)
             while c.get("/readyz").status_code != 200:
                 time.sleep(0.1)
+        if args.slow == "curved-route":
+            path, body = _curved_route(url, args.grid_n)
+        else:
+            path = "/v1/estimates"
+            body = json.dumps(
+                {
+                    "trace": straight_trace(args.trace_points),
+                    "vehicle_id": "ute",
+                    "include_series": False,
+                }  # fmt: skip
+            ).encode()
         idle = _probe(url, args.probes)
-        body = json.dumps(
-            {
-                "trace": straight_trace(args.trace_points),
-                "vehicle_id": "ute",
-                "include_series": False,
-            }  # fmt: skip
-        ).encode()
         stop = threading.Event()
         codes: list[int] = []
 
         def slow_client():
             with httpx.Client(base_url=url, timeout=600) as c:
                 while not stop.is_set():
-                    r = c.post(
-                        "/v1/estimates", content=body, headers={"content-type": "application/json"}
-                    )
+                    r = c.post(path, content=body, headers={"content-type": "application/json"})
                     codes.append(r.status_code)
 
         threads = [threading.Thread(target=slow_client) for _ in range(args.slow_clients)]
@@ -177,6 +199,7 @@ def saturation(tmp: str, args) -> dict:
         _stop(proc)
     ratio = {k: busy[k]["p99_ms"] / idle[k]["p99_ms"] for k in busy}
     return {
+        "slow": args.slow,
         "work_in": "threads" if args.no_work_processes else "processes",
         "work_workers": args.work_workers,
         "idle": idle,
@@ -197,11 +220,20 @@ def main(argv=None) -> int:
     p.add_argument("--probes", type=int, default=300)
     p.add_argument("--slow-clients", type=int, default=4)
     p.add_argument("--trace-points", type=int, default=50_000)
+    p.add_argument(
+        "--slow",
+        choices=("estimate", "curved-route"),
+        default="estimate",
+        help="the slow requests: estimates of --trace-points traces, or time queries across "
+        "a stored --grid-n grid with curved chargers",
+    )
+    p.add_argument("--grid-n", type=int, default=200, help="grid size for --slow curved-route")
     p.add_argument("--work-workers", type=int, default=2)
     p.add_argument(
         "--no-work-processes",
         action="store_true",
-        help="estimates in the server's worker threads, not in worker processes",
+        help="estimates and curved route searches in the server's worker threads, not in "
+        "worker processes (the comparison)",
     )
     p.add_argument("--no-cold", action="store_true", help="skip the cold start")
     p.add_argument("--json", action="store_true")
@@ -220,8 +252,10 @@ def main(argv=None) -> int:
               f"ready after {cs['ready_after_s']:.1f} s, first route query "
               f"{cs['first_route_latency_s']:.1f} s (status {cs['first_route_status']}), "
               f"after ready {cs['route_after_ready_ms']:.1f} ms")  # fmt: skip
+    slow = (f"{args.trace_points}-point estimates" if args.slow == "estimate"
+            else f"time queries across a {args.grid_n}x{args.grid_n} curved grid")  # fmt: skip
     print(f"saturation: {out['work_workers']} workers ({out['work_in']}), "
-          f"{args.slow_clients} clients posting {args.trace_points}-point estimates; "
+          f"{args.slow_clients} clients posting {slow}; "
           f"load average {out['load_average_1min'][0]:.1f} -> "
           f"{out['load_average_1min'][1]:.1f} on {out['cores']} cores")  # fmt: skip
     for name in ("healthz", "vehicle"):
@@ -232,7 +266,7 @@ def main(argv=None) -> int:
               f"p99 ratio {r:.2f}")  # fmt: skip
     met = "met" if out["goal_met"] else "NOT met"
     print(f"goal /healthz p99 < {GOAL_P99_MS:g} ms under saturation: {met}")
-    print(f"slow estimates: {out['slow_answered_200']} answered 200, "
+    print(f"slow requests: {out['slow_answered_200']} answered 200, "
           f"{out['slow_answered_503']} 503, {out['slow_other']} other")  # fmt: skip
     return 0
 
