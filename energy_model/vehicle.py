@@ -129,7 +129,7 @@ class Battery(_Frozen):
     with the reason.
     """
 
-    capacity_wh: float = Field(gt=0, le=1e9, description="Usable capacity [Wh]")
+    capacity_wh: float = Field(ge=1.0, le=1e9, description="Usable capacity [Wh], 1 to 1e9")
     soc_initial: float = Field(ge=0, le=1, description="State of charge at the start [-]")
     soc_min: float = Field(
         0.0, ge=0, le=1, description="Reserve, never crossed, arrival included [-]"
@@ -185,7 +185,7 @@ class Vehicle(_Frozen):
         1.0, gt=0, le=3, description="Inertial over static mass (trip energy only) [-]"
     )
     cruise_speed_mps: float | None = Field(
-        None, gt=0, le=100, description="Speed on edges that give none [m/s]"
+        None, ge=0.01, le=100, description="Speed on edges that give none [m/s], 0.01 to 100"
     )
     battery: Battery | None = Field(None, description="Default battery, if a query gives none")
 

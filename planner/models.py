@@ -128,7 +128,11 @@ class EdgeSpec(_Strict):
         min_length=1, max_length=MAX_TERRAIN_NAME, description="Terrain label, a key of vehicle.Kt"
     )
     speed_mps: Number | None = Field(
-        None, gt=0, le=100, description="Speed [m/s]; vehicle cruise speed if absent"
+        None,
+        ge=0.01,
+        le=100,
+        description="Speed [m/s], 0.01 to 100 (slower is no driving); vehicle cruise speed "
+        "if absent",
     )
 
 

@@ -83,7 +83,7 @@ def test_battery_accepted_iff_physical(capacity, soc_initial, soc_min, soc_max):
 
     valid = (
         math.isfinite(capacity)
-        and 0 < capacity <= 1e9
+        and 1.0 <= capacity <= 1e9
         and unit(soc_initial)
         and unit(soc_min)
         and unit(soc_max)
@@ -96,7 +96,7 @@ def test_battery_accepted_iff_physical(capacity, soc_initial, soc_min, soc_max):
         assert not valid
     else:
         assert valid
-        assert b.soc_min <= b.soc_max and b.soc_initial <= b.soc_max and b.capacity_wh > 0
+        assert b.soc_min <= b.soc_max and b.soc_initial <= b.soc_max and b.capacity_wh >= 1.0
 
 
 @st.composite

@@ -338,3 +338,26 @@ def test_geodetic_edge_shorter_than_its_geodesic_is_refused(client):
     assert "'a' and 'b'" in err["msg"]
     net["edges"][0]["length_m"] = 796.0
     assert client.put("/v1/networks/geo", json=net).status_code == 201
+
+
+# --------------------------------------------------------------------------------------------
+# vanishing capacities and speeds: answers with figures of 300 digits, not physics
+# --------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("tiny", [1e-300, 1e-3])
+def test_vanishing_capacity_and_speeds_are_refused(client, tiny):
+    battery = {"capacity_wh": tiny, "soc_initial": 0.5, "soc_min": 0.1, "soc_max": 0.9}
+    body = {"network_id": "farm", "vehicle_id": "v", "origin": "A", "destination": "F"}
+    assert_422_at(
+        client.post("/v1/routes", json={**body, "battery": battery}),
+        ["body", "battery", "capacity_wh"],
+        "greater than or equal to 1",
+    )
+    net = small_network()
+    net["edges"][0]["speed_mps"] = tiny
+    assert_422_at(
+        client.post("/v1/routes", json={**body, "network_id": None, "network": net}),
+        ["body", "network", "edges", 0, "speed_mps"],
+        "greater than or equal to 0.01",
+    )
+    v = {**vehicle(), "cruise_speed_mps": tiny}
+    assert_422_at(client.put("/v1/vehicles/slow", json=v), ["body", "cruise_speed_mps"], "0.01")
