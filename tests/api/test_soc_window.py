@@ -6,20 +6,15 @@ answer, not bad input: infeasible, with the reason."""
 from __future__ import annotations
 
 import pytest
-from fastapi.testclient import TestClient
 
-from api.app import create_app
-from tests.api.test_app import errors_of, small_network, vehicle
+from tests.api.test_app import errors_of, vehicle
 
 ROUTE = {"network_id": "farm", "origin": "A", "destination": "F"}
 
 
 @pytest.fixture
-def client():
-    with TestClient(create_app(None)) as c:
-        assert c.put("/v1/vehicles/v", json=vehicle()).status_code == 201
-        assert c.put("/v1/networks/farm", json=small_network()).status_code == 201
-        yield c
+def client(farm_client):
+    return farm_client
 
 
 def battery(soc_initial, soc_max=0.8, soc_min=0.1) -> dict:

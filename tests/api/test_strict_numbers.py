@@ -8,20 +8,15 @@ from __future__ import annotations
 import copy
 
 import pytest
-from fastapi.testclient import TestClient
 
-from api.app import create_app
 from tests.api.test_app import errors_of, small_network, straight_trace, vehicle
 
 NOT_A_NUMBER = ("Input should be a valid number", "Input should be a valid integer")
 
 
 @pytest.fixture
-def client():
-    with TestClient(create_app(None)) as c:
-        assert c.put("/v1/vehicles/v", json=vehicle()).status_code == 201
-        assert c.put("/v1/networks/farm", json=small_network()).status_code == 201
-        yield c
+def client(farm_client):
+    return farm_client
 
 
 def assert_422_at(r, loc: list, *texts: str) -> dict:

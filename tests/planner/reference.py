@@ -540,6 +540,21 @@ def recompute_answer(answer: dict, net: RefNetwork, battery: Battery, origin, de
 # Random small networks
 # --------------------------------------------------------------------------------------------
 
+
+def unit_vehicle(**fields) -> dict:
+    """A vehicle whose energy is exactly 1 Wh per metre on terrain ``t`` (``Kt`` 3600 N, no
+    speed or copper losses, ideal drivetrain) at 10 m/s, for hand-checked cases."""
+    return {
+        "Km": 0.0,
+        "Kv": 0.0,
+        "Kt": {"t": 3600.0},
+        "mass_kg": 1000.0,
+        "drivetrain_efficiency": 1.0,
+        "cruise_speed_mps": 10.0,
+        **fields,
+    }
+
+
 TERRAIN_KT = {"road": 300.0, "track": 520.0}
 
 

@@ -27,6 +27,7 @@ from .reference import (
     random_query,
     recompute_answer,
     ref_network,
+    unit_vehicle,
     walk_feasible,
 )
 
@@ -133,15 +134,7 @@ def line_job():
         ],
         "chargers": [{"node": "b", "power_w": 50_000.0}],
     }
-    vehicle = {
-        "Km": 0.0,
-        "Kv": 0.0,
-        "Kt": {"t": 3600.0},
-        "mass_kg": 1000.0,
-        "drivetrain_efficiency": 1.0,
-        "cruise_speed_mps": 10.0,
-        "auxiliary_power_w": 1000.0,
-    }
+    vehicle = unit_vehicle(auxiliary_power_w=1000.0)
     battery = {"capacity_wh": 5000.0, "soc_initial": 0.5, "soc_min": 0.1, "soc_max": 1.0}
     return {
         "network": net,

@@ -11,18 +11,13 @@ import planner
 from energy_model.vehicle import Battery, Vehicle, VehicleError, parse_battery, parse_vehicle
 from planner.errors import NetworkFormatError
 
+from .reference import unit_vehicle
+
 LINE = {
     "nodes": [{"id": c, "x_m": 1000.0 * i, "y_m": 0.0} for i, c in enumerate("abc")],
     "edges": [{"source": u, "target": v, "terrain": "t"} for u, v in ["ab", "bc"]],
 }
-VEHICLE = {
-    "Km": 0.0,
-    "Kv": 0.0,
-    "Kt": {"t": 3600.0},
-    "mass_kg": 1000.0,
-    "drivetrain_efficiency": 1.0,
-    "cruise_speed_mps": 10.0,
-}
+VEHICLE = unit_vehicle()
 
 
 def bat(soc_initial, soc_max=0.8, soc_min=0.1) -> dict:

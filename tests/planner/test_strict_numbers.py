@@ -15,6 +15,8 @@ import planner
 from planner import NetworkFormatError, load_network
 from planner.models import EDGE_LENGTH_ATOL_M, EDGE_LENGTH_RTOL, NetworkSpec, Query
 
+from .reference import unit_vehicle
+
 NET = {
     "nodes": [
         {"id": "a", "x_m": 0, "y_m": 0, "elevation_m": 0},
@@ -26,15 +28,7 @@ NET = {
     ],
     "chargers": [{"node": "a", "power_w": 22000, "curve": [[0, 22000], [1, 5000]]}],
 }
-VEHICLE = {
-    "Km": 0.0,
-    "Kv": 0.0,
-    "Kt": {"t": 3600.0},
-    "mass_kg": 1000.0,
-    "drivetrain_efficiency": 1.0,
-    "cruise_speed_mps": 10.0,
-    "battery": {"capacity_wh": 5000.0, "soc_initial": 0.8, "soc_min": 0.1},
-}
+VEHICLE = unit_vehicle(battery={"capacity_wh": 5000.0, "soc_initial": 0.8, "soc_min": 0.1})
 
 
 def _set(path: tuple, value) -> dict:
